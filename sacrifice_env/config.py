@@ -1,0 +1,328 @@
+"""Typed, validated configuration of a swarm, and the named presets.
+
+Every field carries the symbol the paper uses (arXiv 2411.09493). Times are in seconds,
+rates in 1/s, distances (``dp0``) in metres. A :class:`SwarmConfig` is frozen and checked
+when it is built: a bad value raises ``ValueError`` naming the field, the value and the
+allowed range. Build one through :func:`make_config`, which starts from a preset, applies
+keyword overrides, and accepts the times ``tau_L`` / ``tau_int`` in place of the rates.
+
+Quantities that follow from the fields (``tau_L``, ``r_p``, step counts, the error at the
+lost threshold) are properties, so they can never disagree with the fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from numbers import Integral, Real
+from typing import Any
+
+LOSS_MODELS = ("deterministic", "poisson")
+INTERACTION_MODELS = ("periodic", "poisson")
+COLLABORATIONS = ("basic", "smart")
+PL_DAGGER_DURATIONS = ("deterministic", "exponential")
+REWARDS = ("team", "individual")
+
+# Most interaction events one step may hold on average; beyond it the per-step event
+# tensors (B x events) and the int16 window counters stop making sense: lower dt instead.
+MAX_EVENTS_PER_STEP = 10_000.0
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """One swarm scenario. See :func:`make_config` for presets and the ``tau_*`` aliases."""
+
+    N: int = 30
+    """Number of robots (>= 2)."""
+    dt: float = 0.02
+    """Simulation step in seconds."""
+    T: float = 200.0
+    """Episode length in seconds (a whole number of steps); the episode truncates at T."""
+    gamma_thresh: float = 0.4
+    """Disorientation threshold: a dead reckoner with gamma > gamma_thresh is lost."""
+    dp0: float | tuple[float, ...] = 1.0
+    """Characteristic localization error delta p_0 in metres: one value, or one per robot."""
+    loss: str = "deterministic"
+    """Error growth: "deterministic" (lost exactly tau_L after a correction) or "poisson"
+    (lost at rate r_L, memoryless)."""
+    r_L: float = 1 / 3.46
+    """Rate of getting lost, 1/s (tau_L = 1/r_L)."""
+    interactions: str = "periodic"
+    """Interaction schedule: "periodic" (one swarm-wide event every tau_int) or "poisson"
+    (events at rate r_int)."""
+    r_int: float = 10.0
+    """Swarm-wide interaction-event rate, 1/s (tau_int = 1/r_int); 0 means no interactions."""
+    collaboration: str = "smart"
+    """"basic": a PL corrects only lost dead reckoners; "smart": every dead reckoner."""
+    tau_p: float = 10.0
+    """Re-localization penalty: mean time spent in PL_dagger, seconds."""
+    pl_dagger: str = "deterministic"
+    """PL_dagger duration: exactly tau_p ("deterministic") or exponential with mean tau_p."""
+    tau_window: float | None = None
+    """Window of the observed interaction rates, seconds; None means 2 * tau_p."""
+    initial_pl: int | tuple[int, ...] = 0
+    """Robots that start as PL: a count (robots 0..n-1) or a tuple of robot indices."""
+    reward: str = "team"
+    """"team": every robot gets the swarm's productivity; "individual": its own."""
+    preset: str | None = None
+    """Name of the preset this config started from (a record; it changes nothing)."""
+
+    def __post_init__(self) -> None:
+        _check_int(self, "N", low=2)
+        _check_real(self, "dt", low=0.0, low_open=True)
+        _check_real(self, "T", low=0.0, low_open=True)
+        if self.T < self.dt:
+            raise ValueError(f"T={self.T!r} out of range: must be >= dt={self.dt!r}")
+        ratio = self.T / self.dt
+        if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+            raise ValueError(
+                f"T={self.T!r} out of range: must be a whole number of steps dt={self.dt!r}"
+            )
+        _check_real(self, "gamma_thresh", low=0.0, high=1.0, low_open=True, high_open=True)
+        self._check_dp0()
+        _check_choice(self, "loss", LOSS_MODELS)
+        _check_real(self, "r_L", low=0.0, low_open=True)
+        _check_choice(self, "interactions", INTERACTION_MODELS)
+        _check_real(self, "r_int", low=0.0)
+        if self.r_int * self.dt > MAX_EVENTS_PER_STEP:
+            raise ValueError(
+                f"r_int={self.r_int!r} out of range: r_int * dt must be <= "
+                f"{MAX_EVENTS_PER_STEP:g} events per step (lower dt)"
+            )
+        _check_choice(self, "collaboration", COLLABORATIONS)
+        _check_real(self, "tau_p", low=0.0, low_open=True)
+        _check_choice(self, "pl_dagger", PL_DAGGER_DURATIONS)
+        if self.tau_window is not None:
+            _check_real(self, "tau_window", low=0.0, low_open=True)
+            if self.tau_window < self.dt:
+                raise ValueError(
+                    f"tau_window={self.tau_window!r} out of range: must be >= dt={self.dt!r}"
+                )
+        self._check_initial_pl()
+        _check_choice(self, "reward", REWARDS)
+        if self.preset is not None and self.preset not in PRESETS:
+            raise ValueError(f"preset={self.preset!r} unknown; valid presets: {sorted(PRESETS)}")
+
+    def _check_dp0(self) -> None:
+        value = self.dp0
+        if isinstance(value, Sequence) and not isinstance(value, str):
+            values = tuple(value)
+            if len(values) != self.N:
+                raise ValueError(
+                    f"dp0 has {len(values)} values: must be one float or exactly N={self.N}"
+                )
+            for i, v in enumerate(values):
+                if not _is_real(v) or not math.isfinite(v) or v <= 0:
+                    raise ValueError(f"dp0[{i}]={v!r} out of range: must be a finite float > 0")
+            object.__setattr__(self, "dp0", tuple(float(v) for v in values))
+        else:
+            _check_real(self, "dp0", low=0.0, low_open=True)
+
+    def _check_initial_pl(self) -> None:
+        value = self.initial_pl
+        if isinstance(value, Sequence) and not isinstance(value, str):
+            indices = tuple(value)
+            for i in indices:
+                if not _is_int(i) or not 0 <= i < self.N:
+                    raise ValueError(
+                        f"initial_pl index {i!r} out of range: must be an int in [0, {self.N - 1}]"
+                    )
+            if len(set(indices)) != len(indices):
+                raise ValueError(f"initial_pl={indices!r} repeats a robot index")
+            object.__setattr__(self, "initial_pl", tuple(sorted(int(i) for i in indices)))
+        else:
+            _check_int(self, "initial_pl", low=0, high=self.N)
+
+    # --- derived quantities -------------------------------------------------------------
+    @property
+    def tau_L(self) -> float:
+        """Time from a correction to getting lost (deterministic loss), 1/r_L, seconds."""
+        return 1.0 / self.r_L
+
+    @property
+    def tau_int(self) -> float:
+        """Time between swarm-wide interaction events, 1/r_int, seconds (inf if r_int=0)."""
+        return math.inf if self.r_int == 0 else 1.0 / self.r_int
+
+    @property
+    def r_p(self) -> float:
+        """Re-localization rate 1/tau_p, 1/s."""
+        return 1.0 / self.tau_p
+
+    @property
+    def window(self) -> float:
+        """The interaction-rate window actually used, seconds (tau_window or 2 tau_p)."""
+        return 2.0 * self.tau_p if self.tau_window is None else float(self.tau_window)
+
+    @property
+    def n_steps(self) -> int:
+        """Steps in one episode, T / dt."""
+        return int(round(self.T / self.dt))
+
+    @property
+    def window_steps(self) -> int:
+        """Steps in the interaction-rate window (at least one)."""
+        return max(1, steps_for(self.window, self.dt))
+
+    @property
+    def tau_p_steps(self) -> int:
+        """Steps a deterministic PL_dagger lasts: the first step end at or after tau_p."""
+        return max(1, steps_for(self.tau_p, self.dt))
+
+    @property
+    def tau_L_steps(self) -> float:
+        """tau_L in steps (not rounded): a DR is lost once its age in steps exceeds this."""
+        q = self.tau_L / self.dt
+        return float(round(q)) if _near_int(q) else q
+
+    @property
+    def dp0_per_agent(self) -> tuple[float, ...]:
+        """delta p_0 of each robot, metres."""
+        if isinstance(self.dp0, tuple):
+            return self.dp0
+        return (float(self.dp0),) * self.N
+
+    @property
+    def err_thresh(self) -> tuple[float, ...]:
+        """|delta p| at which each robot's gamma equals gamma_thresh, metres."""
+        factor = -math.log1p(-self.gamma_thresh)
+        return tuple(d * factor for d in self.dp0_per_agent)
+
+    @property
+    def initial_pl_indices(self) -> tuple[int, ...]:
+        """Indices of the robots that start as PL."""
+        if isinstance(self.initial_pl, tuple):
+            return self.initial_pl
+        return tuple(range(self.initial_pl))
+
+    def replace(self, **changes: Any) -> SwarmConfig:
+        """A copy with some fields changed (and validated); accepts tau_L / tau_int too."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        _apply_overrides(fields, changes)
+        return SwarmConfig(**fields)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Eqs. (1)-(8) in expectation: memoryless loss and interactions, exponential PL_dagger,
+    # basic collaboration, at the parameters of the paper's Fig. 4.
+    "meanfield": dict(
+        N=30,
+        dt=0.25,
+        T=1000.0,
+        loss="poisson",
+        r_L=0.04,
+        interactions="poisson",
+        r_int=1.0,
+        collaboration="basic",
+        tau_p=100.0,
+        pl_dagger="exponential",
+    ),
+    # The agent-based simulations of paper section 5. dt divides tau_L = 3.46 s exactly.
+    "paper_abm": dict(
+        N=30,
+        dt=0.02,
+        T=200.0,
+        loss="deterministic",
+        r_L=1 / 3.46,
+        interactions="periodic",
+        r_int=10.0,
+        collaboration="smart",
+        tau_p=10.0,
+        pl_dagger="deterministic",
+    ),
+}
+
+DEFAULT_PRESET = "paper_abm"
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmConfig))
+_ALIASES = {"tau_L": "r_L", "tau_int": "r_int"}
+
+
+def make_config(preset: str | None = DEFAULT_PRESET, **overrides: Any) -> SwarmConfig:
+    """Build a validated config from a preset and keyword overrides.
+
+    ``preset=None`` starts from the dataclass defaults. ``tau_L`` and ``tau_int`` may be
+    given instead of ``r_L`` and ``r_int`` (giving both of a pair is an error). An unknown
+    keyword or preset raises ``ValueError`` listing the valid ones.
+    """
+    if preset is not None and preset not in PRESETS:
+        raise ValueError(f"preset={preset!r} unknown; valid presets: {sorted(PRESETS)}")
+    fields: dict[str, Any] = dict(PRESETS[preset]) if preset is not None else {}
+    fields["preset"] = preset
+    _apply_overrides(fields, overrides)
+    return SwarmConfig(**fields)
+
+
+def _apply_overrides(fields: dict[str, Any], overrides: dict[str, Any]) -> None:
+    unknown = sorted(set(overrides) - set(_FIELDS) - set(_ALIASES) - {"preset"})
+    if unknown:
+        raise ValueError(
+            f"unknown config field(s) {unknown}; valid fields: {sorted(_FIELDS + tuple(_ALIASES))}"
+        )
+    if "preset" in overrides:
+        raise ValueError("preset cannot be overridden: pass it as make_config(preset=...)")
+    for time_name, rate_name in _ALIASES.items():
+        if time_name in overrides and rate_name in overrides:
+            raise ValueError(f"give {time_name} or {rate_name}, not both")
+    for name, value in overrides.items():
+        if name in _ALIASES:
+            rate_name = _ALIASES[name]
+            if not _is_real(value) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name}={value!r} out of range: must be a finite float > 0")
+            fields[rate_name] = 1.0 / float(value)
+        else:
+            fields[name] = value
+
+
+def steps_for(seconds: float, dt: float) -> int:
+    """Whole steps covering ``seconds``: the first step end at or after it."""
+    q = seconds / dt
+    return int(round(q)) if _near_int(q) else math.ceil(q)
+
+
+def _near_int(q: float) -> bool:
+    return abs(q - round(q)) <= 1e-9 * max(1.0, abs(q))
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, Real) and not isinstance(v, bool)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, Integral) and not isinstance(v, bool)
+
+
+def _check_int(cfg: SwarmConfig, name: str, low: int, high: int | None = None) -> None:
+    v = getattr(cfg, name)
+    allowed = f"an int in [{low}, {high}]" if high is not None else f"an int >= {low}"
+    if not _is_int(v) or v < low or (high is not None and v > high):
+        raise ValueError(f"{name}={v!r} out of range: must be {allowed}")
+    object.__setattr__(cfg, name, int(v))
+
+
+def _check_real(
+    cfg: SwarmConfig,
+    name: str,
+    low: float,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    v = getattr(cfg, name)
+    lo = "(" if low_open else "["
+    hi = ")" if high_open or high == math.inf else "]"
+    allowed = f"a finite float in {lo}{low:g}, {high:g}{hi}"
+    ok = _is_real(v) and math.isfinite(v)
+    if ok:
+        ok = (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        raise ValueError(f"{name}={v!r} out of range: must be {allowed}")
+    object.__setattr__(cfg, name, float(v))
+
+
+def _check_choice(cfg: SwarmConfig, name: str, choices: tuple[str, ...]) -> None:
+    v = getattr(cfg, name)
+    if v not in choices:
+        raise ValueError(f"{name}={v!r} unknown; valid values: {list(choices)}")

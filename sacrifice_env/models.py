@@ -1,0 +1,134 @@
+"""Pluggable parts of the core: how a dead reckoner's error grows, and who meets whom.
+
+A loss model and an interaction model are chosen by name from the config
+(``SwarmConfig.loss``, ``SwarmConfig.interactions``). Each draws its randomness up front
+(``draw``), so that one step is a deterministic function of the state and the draws, and
+the batched core can be checked against single-swarm runs fed the same draws.
+
+Tensors are batch-first: ``B`` swarms x ``N`` robots.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Protocol
+
+import torch
+
+if TYPE_CHECKING:
+    from .config import SwarmConfig
+    from .core import Constants, SwarmState
+
+
+class LossModel(Protocol):
+    """Error growth of dead reckoners between corrections."""
+
+    def draw(self, B: int, generator: torch.Generator) -> torch.Tensor | None:
+        """The randomness of one step for B swarms (None when there is none)."""
+
+    def advance(self, state: SwarmState, dr: torch.Tensor, draw: torch.Tensor | None) -> None:
+        """Grow, in place, the error of the robots in ``dr`` (B x N bool) by one step."""
+
+
+class InteractionModel(Protocol):
+    """Which pairs of robots interact during one step."""
+
+    def draw(
+        self, state: SwarmState, generator: torch.Generator
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Events of one step: robot indices ``a``, ``b`` and a ``valid`` mask, each B x M."""
+
+
+class DeterministicLoss:
+    """Paper section 5: the error grows linearly, so a DR is lost exactly tau_L after its
+    last correction, whatever its dp0 (the growth speed is dp0-scaled)."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        # err = err_thresh * age / tau_L_steps; age == tau_L_steps gives err_thresh exactly,
+        # which is not lost (the test is strict), so the crossing is exactly at tau_L.
+        self._scale = const.err_thresh / cfg.tau_L_steps
+
+    def draw(self, B: int, generator: torch.Generator) -> None:
+        return None
+
+    def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
+        state.age += dr
+        state.err = torch.where(dr, self._scale * state.age, state.err)
+
+
+class PoissonLoss:
+    """Mean-field loss: a not-lost DR gets lost at rate r_L (memoryless). The error then
+    jumps to twice the threshold error, gamma = 1 - (1 - gamma_thresh)^2, and stays there
+    until a correction: only the lost flag matters to the dynamics."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        self._p = -math.expm1(-cfg.r_L * cfg.dt)
+        self._thresh = const.err_thresh
+        self._jump = 2.0 * const.err_thresh
+        self._N = cfg.N
+        self._device = const.err_thresh.device
+
+    def draw(self, B: int, generator: torch.Generator) -> torch.Tensor:
+        return torch.rand((B, self._N), generator=generator, device=self._device)
+
+    def advance(self, state: SwarmState, dr: torch.Tensor, draw: torch.Tensor) -> None:
+        state.age += dr
+        newly_lost = dr & (draw < self._p) & (state.err <= self._thresh)
+        state.err = torch.where(newly_lost, self._jump, state.err)
+
+
+class _WellMixed:
+    """Events join uniformly random pairs of distinct robots, several per step allowed."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        self._N = cfg.N
+        self._device = const.err_thresh.device
+
+    def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
+        raise NotImplementedError
+
+    def draw(self, state, generator):
+        counts = self._counts(state, generator)
+        B = counts.shape[0]
+        M = int(counts.max()) if B else 0
+        a = torch.randint(self._N, (B, M), generator=generator, device=self._device)
+        b = torch.randint(self._N - 1, (B, M), generator=generator, device=self._device)
+        b = b + (b >= a)  # uniform over the N - 1 robots other than a
+        valid = torch.arange(M, device=self._device) < counts.unsqueeze(1)
+        return a, b, valid
+
+
+class PeriodicInteractions(_WellMixed):
+    """One event every tau_int exactly (the paper's simulation), the first at t = tau_int.
+    The step from t to t + dt holds the events whose times fall in (t, t + dt]."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        super().__init__(cfg, const)
+        self._per_step = cfg.r_int * cfg.dt
+
+    def _counts(self, state, generator):
+        # float64 and a small tolerance so that event times on step ends count once
+        t = state.t.to(torch.float64)
+        upto = torch.floor((t + 1) * self._per_step + 1e-9)
+        before = torch.floor(t * self._per_step + 1e-9)
+        return (upto - before).to(torch.int64)
+
+
+class PoissonInteractions(_WellMixed):
+    """Events at swarm-wide rate r_int, a Poisson number per step."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        super().__init__(cfg, const)
+        self._per_step = cfg.r_int * cfg.dt
+
+    def _counts(self, state, generator):
+        B = state.t.shape[0]
+        lam = torch.full((B,), self._per_step, dtype=torch.float32, device=self._device)
+        return torch.poisson(lam, generator=generator).to(torch.int64)
+
+
+LOSS_MODELS: dict[str, type] = {"deterministic": DeterministicLoss, "poisson": PoissonLoss}
+INTERACTION_MODELS: dict[str, type] = {
+    "periodic": PeriodicInteractions,
+    "poisson": PoissonInteractions,
+}
