@@ -1,0 +1,293 @@
+"""sacrifice_v0: self-organized localization by strategic sacrifice (PettingZoo).
+
+What it models
+--------------
+A swarm of N robots inspects a structure (Ramshanker, Ko, Nagpal, "Strategic Sacrifice",
+arXiv 2411.09493). Each robot is a dead reckoner (DR), productive while not lost but with
+an error |dp| that grows, or a perfect localizer (PL), unproductive but able to correct
+the DRs it meets. Disorientation is gamma = 1 - exp(-|dp| / dp0); a DR with
+gamma > gamma_thresh is lost and unproductive. A DR that switches spends tau_p seconds in
+PL_dagger (re-localizing: unproductive, corrects no one) before it becomes a PL; a PL that
+switches becomes a DR with zero error. This version is the well-mixed model of paper
+sections 3-5: interaction events join uniformly random pairs.
+
+Agents: ``robot_0 ... robot_{N-1}``; they never leave before the episode ends.
+
+Action space
+------------
+``Discrete(2)``: 0 keep the current mode, 1 switch mode. A PL_dagger robot cannot switch:
+its action is ignored, and ``infos[agent]["action_mask"]`` is ``[1, 0]`` while it is in
+PL_dagger (``[1, 1]`` otherwise).
+
+Observation space
+-----------------
+``Box(float32, shape=(9,))``, per robot:
+
+=====  ====================  ==========  ==============================================
+index  name                  range       meaning
+=====  ====================  ==========  ==============================================
+0      gamma                 [0, 1]      disorientation (frozen in PL_dagger, 0 as PL)
+1      lost                  {0, 1}      1 iff DR_Lost
+2      mode_DR               {0, 1}      one-hot mode
+3      mode_PL_dagger        {0, 1}
+4      mode_PL               {0, 1}
+5      pl_dagger_progress    [0, 1]      time spent in PL_dagger / tau_p (capped at 1)
+6      rate_all              [0, inf)    interactions in the last tau_window, per second
+7      rate_effective        [0, inf)    effective interactions (a DR with a PL or
+                                         PL_dagger, counted for both), per second
+8      time_fraction         [0, 1]      t / T
+=====  ====================  ==========  ==============================================
+
+The windowed rates divide the count by the time the window covers so far,
+min(t, tau_window); both are 0 at t = 0. ``state()`` is every robot's observation
+(robot order) followed by the fraction of the swarm in each of the four states.
+
+Reward
+------
+``reward="team"`` (default): every robot gets (#DR_NotLost / N) * dt / T each step, so the
+undiscounted return is exactly the paper's productivity <Pi/N> (the time average of the
+fraction of not-lost DRs). Example: N = 30, 12 robots not lost, dt = 0.02, T = 200 gives
+0.4 * 1e-4 = 4e-5 for the step. ``reward="individual"``: a robot gets dt / T for each step
+it ends not lost, its own productivity; the mean over robots of these returns is <Pi/N>.
+
+Infos
+-----
+Every robot, at reset and at every step, the same numeric keys: ``state`` (an
+:class:`~sacrifice_env.core.AgentState` code: 0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL),
+``gamma``, ``action_mask`` (int8, shape 2) and ``productivity`` (steps spent not lost so
+far / steps in the episode: its final value is the robot's share of the return).
+
+Starting state
+--------------
+t = 0; the robots of ``initial_pl`` are PL, the others DR with zero error (not lost);
+empty interaction windows.
+
+Episode end
+-----------
+No termination. Every robot is truncated after T / dt steps. Stepping after that, or
+before ``reset``, raises ``ValueError``.
+
+Arguments
+---------
+``parallel_env(preset="paper_abm", render_mode=None, device="cpu", **fields)``: any field
+of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
+or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
+initial_pl, reward``) overrides the preset. ``render_mode="ansi"`` returns one text line
+per step.
+
+Version history
+---------------
+- v0: first release (well-mixed model).
+"""
+
+from __future__ import annotations
+
+import functools
+from numbers import Integral
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from .config import DEFAULT_PRESET, make_config
+from .core import OBS_DIM, AgentState, Simulator
+
+_STATE_CHARS = {
+    AgentState.DR_NotLost: "n",
+    AgentState.DR_Lost: "L",
+    AgentState.PL_dagger: "d",
+    AgentState.PL: "P",
+}
+_OBS_LOW = np.zeros(OBS_DIM, dtype=np.float32)
+_OBS_HIGH = np.array([1, 1, 1, 1, 1, 1, np.inf, np.inf, 1], dtype=np.float32)
+
+
+class SacrificeParallelEnv(ParallelEnv):
+    """The PettingZoo parallel env: a thin adapter over :class:`Simulator` with B = 1."""
+
+    metadata = {
+        "name": "sacrifice_v0",
+        "render_modes": ["ansi"],
+        "is_parallelizable": True,
+        "render_fps": 10,
+    }
+
+    def __init__(
+        self,
+        preset: str | None = DEFAULT_PRESET,
+        render_mode: str | None = None,
+        device: str | torch.device = "cpu",
+        **fields: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} unknown; valid values: "
+                f"{[None] + self.metadata['render_modes']}"
+            )
+        self.config = make_config(preset, **fields)
+        self.render_mode = render_mode
+        self.sim = Simulator(self.config, device)
+        N = self.config.N
+        self.possible_agents = [f"robot_{i}" for i in range(N)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self._obs_space = gymnasium.spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
+        self._act_space = gymnasium.spaces.Discrete(2)
+        self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.action_spaces = {a: self._act_space for a in self.possible_agents}
+        state_high = np.concatenate([np.tile(_OBS_HIGH, N), np.ones(4, dtype=np.float32)])
+        self.state_space = gymnasium.spaces.Box(
+            np.zeros_like(state_high), state_high, dtype=np.float32
+        )
+        self._generator = torch.Generator(device=self.sim.device)
+        self._generator.seed()
+        self._state = None
+        self._obs = None
+        self._switch = torch.zeros((1, N), dtype=torch.bool, device=self.sim.device)
+        self._done = False
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        self._check_agent(agent)
+        return self._obs_space
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Discrete:
+        self._check_agent(agent)
+        return self._act_space
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._generator.manual_seed(int(seed))
+        self._state = self.sim.init(1)
+        self._done = False
+        self.agents = self.possible_agents[:]
+        self._refresh()
+        return self._obs_dict(), self._infos()
+
+    def step(self, actions: dict[str, Any]):
+        if self._state is None:
+            raise ValueError("step() called before reset()")
+        if self._done:
+            raise ValueError("step() called after the episode was truncated: call reset()")
+        switch = self._parse_actions(actions)
+        self._switch.copy_(torch.from_numpy(switch).unsqueeze(0))
+        result = self.sim.step(self._state, self._switch, self._generator)
+        self._refresh()
+        rewards = dict(zip(self.agents, result.reward[0].tolist()))
+        truncated = bool(result.truncated[0])
+        terminations = dict.fromkeys(self.agents, False)
+        truncations = dict.fromkeys(self.agents, truncated)
+        obs, infos = self._obs_dict(), self._infos()
+        if truncated:
+            self._done = True
+            self.agents = []
+        if self.render_mode == "ansi":
+            self._last_line = self._ansi()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        if self._state is None:
+            raise ValueError("state() called before reset()")
+        return self._global
+
+    def render(self) -> str | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; nothing to render")
+            return None
+        if self._state is None:
+            raise ValueError("render() called before reset()")
+        return self._ansi()
+
+    def close(self) -> None:
+        pass
+
+    # --- helpers -----------------------------------------------------------------------------
+    def _check_agent(self, agent: str) -> None:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are robot_0 ... robot_{len(self._index) - 1}")
+
+    def _parse_actions(self, actions: dict[str, Any]) -> np.ndarray:
+        """Validate every action before anything changes; returns N bools (switch)."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> 0 or 1, got {type(actions).__name__}")
+        for agent in actions:
+            if agent not in self._index:
+                raise ValueError(f"unknown agent {agent!r} in actions")
+        switch = np.zeros(len(self.possible_agents), dtype=bool)
+        for agent in self.agents:
+            if agent not in actions:
+                raise ValueError(f"no action for live agent {agent!r}")
+            switch[self._index[agent]] = _action_value(agent, actions[agent])
+        return switch
+
+    def _refresh(self) -> None:
+        obs = self.sim.observe(self._state)
+        self._obs = obs[0].numpy(force=True)
+        self._global = self.sim.global_state(self._state, obs)[0].numpy(force=True)
+        self._code = self.sim.agent_state(self._state)[0].tolist()
+        self._prod = self.sim.productivity(self._state)[0].tolist()
+
+    def _obs_dict(self) -> dict[str, np.ndarray]:
+        return {a: self._obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        gamma = self._obs[:, 0].tolist()
+        infos = {}
+        for i, a in enumerate(self.possible_agents):
+            code = self._code[i]
+            infos[a] = {
+                "state": code,
+                "gamma": gamma[i],
+                "action_mask": _MASK_PL_DAGGER if code == AgentState.PL_dagger else _MASK_FREE,
+                "productivity": self._prod[i],
+            }
+        return infos
+
+    def _ansi(self) -> str:
+        t = int(self._state.t[0]) * self.config.dt
+        chars = "".join(_STATE_CHARS[AgentState(c)] for c in self._code)
+        counts = [self._code.count(s) for s in AgentState]
+        frac = counts[AgentState.DR_NotLost] / self.config.N
+        return (
+            f"t={t:8.2f}s  {chars}  NL={counts[0]:3d} L={counts[1]:3d} "
+            f"PLd={counts[2]:3d} PL={counts[3]:3d}  Pi/N={frac:.3f}"
+        )
+
+
+_MASK_FREE = np.array([1, 1], dtype=np.int8)
+_MASK_PL_DAGGER = np.array([1, 0], dtype=np.int8)
+_MASK_FREE.flags.writeable = False
+_MASK_PL_DAGGER.flags.writeable = False
+
+
+def _action_value(agent: str, action: Any) -> bool:
+    if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
+        action = action.item()
+    if isinstance(action, (bool, np.bool_)) or not isinstance(action, Integral):
+        raise ValueError(
+            f"action for {agent!r} is {action!r} ({type(action).__name__}): must be the int 0 "
+            "(keep) or 1 (switch)"
+        )
+    if action not in (0, 1):
+        raise ValueError(f"action for {agent!r} is {action!r}: must be 0 (keep) or 1 (switch)")
+    return bool(action)
+
+
+def parallel_env(**kwargs: Any) -> SacrificeParallelEnv:
+    """The parallel env; keywords as :class:`SacrificeParallelEnv`."""
+    return SacrificeParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs: Any):
+    """The AEC env, through PettingZoo's own conversion of the parallel env."""
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs: Any):
+    """The AEC env with PettingZoo's standard wrappers (bounds check, call order)."""
+    aec = raw_env(**kwargs)
+    aec = wrappers.AssertOutOfBoundsWrapper(aec)
+    return wrappers.OrderEnforcingWrapper(aec)
