@@ -1,0 +1,1 @@
+"""Baseline policies (fixed modes, optimal fixed, individual and adaptive switching)."""

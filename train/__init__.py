@@ -1,0 +1,1 @@
+"""MAPPO / IPPO training with TorchRL."""
