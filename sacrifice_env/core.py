@@ -72,20 +72,28 @@ class SwarmState:
     """The state of B swarms; every tensor has the batch as its first dimension."""
 
     t: torch.Tensor  # (B,) int64 steps elapsed
-    mode: torch.Tensor  # (B, N) int64 DR / PL_DAGGER / PL
+    mode: torch.Tensor  # (B, N) int8 DR / PL_DAGGER / PL
     err: torch.Tensor  # (B, N) float32 |delta p|, metres (frozen in PL_dagger, 0 for PL)
-    age: torch.Tensor  # (B, N) int64 steps as a DR since the last correction
-    pd_elapsed: torch.Tensor  # (B, N) int64 steps spent in the current PL_dagger
-    pd_needed: torch.Tensor  # (B, N) int64 steps the current PL_dagger lasts
-    win_all: torch.Tensor  # (B, W, N) int16 ring of per-step interaction counts
-    win_eff: torch.Tensor  # (B, W, N) int16 ring of per-step effective counts
-    sum_all: torch.Tensor  # (B, N) int32 interactions within the window
-    sum_eff: torch.Tensor  # (B, N) int32 effective interactions within the window
-    productive: torch.Tensor  # (B, N) int64 steps spent DR_NotLost so far
+    age: torch.Tensor  # (B, N) int32 steps as a DR since the last correction
+    pd_elapsed: torch.Tensor  # (B, N) int32 steps spent in the current PL_dagger (0 outside)
+    pd_needed: torch.Tensor  # (B, N) int32 steps the current PL_dagger lasts
+    window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
+    window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
+    productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
 
     @property
     def batch_size(self) -> int:
         return self.t.shape[0]
+
+    @property
+    def sum_all(self) -> torch.Tensor:
+        """(B, N) interactions within the window."""
+        return self.window_sum[:, 0]
+
+    @property
+    def sum_eff(self) -> torch.Tensor:
+        """(B, N) effective interactions within the window."""
+        return self.window_sum[:, 1]
 
     def clone(self) -> SwarmState:
         return SwarmState(**{f.name: getattr(self, f.name).clone() for f in fields(self)})
@@ -97,10 +105,10 @@ class SwarmState:
 
 @dataclass
 class Draws:
-    """The randomness of one step for B swarms (see :func:`draw`)."""
+    """The randomness of one step for B swarms (see :meth:`Simulator.draw`)."""
 
     loss: torch.Tensor | None  # loss model's draw, (B, N) or None
-    pd_steps: torch.Tensor  # (B, N) int64 PL_dagger length for robots that switch now
+    pd_steps: torch.Tensor  # (B, N) int32 PL_dagger length for robots that switch now
     ev_a: torch.Tensor  # (B, M) int64 first robot of each event
     ev_b: torch.Tensor  # (B, M) int64 second robot
     ev_valid: torch.Tensor  # (B, M) bool the event happens
@@ -121,11 +129,22 @@ class StepResult:
     truncated: torch.Tensor  # (B,) bool
 
 
+# Rows indexed by AgentState code: the lost flag and the one-hot mode of the observation.
+_CODE_FEATURES = torch.tensor(
+    [[0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=torch.float32
+)
+_CODE_ONE_HOT = torch.eye(4, dtype=torch.float32)
+
+
 class Simulator:
     """The batched core for one config on one device.
 
     ``Simulator(cfg, device)`` holds only constants; all evolving quantities live in the
     :class:`SwarmState` it creates and steps (in place).
+
+    On the CPU, parts of a step that have nothing to do (no switch, no event, nobody in
+    PL_dagger) are skipped after a cheap check; on other devices every part runs, to avoid
+    host synchronisation. Both paths compute the same thing.
     """
 
     def __init__(self, cfg: SwarmConfig, device: torch.device | str = "cpu") -> None:
@@ -136,24 +155,32 @@ class Simulator:
         self.const = Constants(dp0=dp0, err_thresh=thr)
         self.loss_model = LOSS_MODELS[cfg.loss](cfg, self.const)
         self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const)
-        self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
+        self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int8, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
-        self._window_s = self._W * cfg.dt
         self._n_steps = cfg.n_steps
         self._dt_over_T = 1.0 / cfg.n_steps
         self._team = cfg.reward == "team"
         self._smart = cfg.collaboration == "smart"
         self._exponential_pd = cfg.pl_dagger == "exponential"
+        self._skip_idle = self.device.type == "cpu"
+        # int8 window counters hold any step with at most 127 events; denser schedules use int16
+        self._window_dtype = torch.int8 if cfg.r_int * cfg.dt <= 20 else torch.int16
+        self._window_max = torch.iinfo(self._window_dtype).max
+        self._neg_inv_dp0 = -1.0 / dp0
+        self._progress_per_step = cfg.dt / cfg.tau_p
+        self._code_features = _CODE_FEATURES.to(self.device)
+        self._code_one_hot = _CODE_ONE_HOT.to(self.device)
+        self._pd_fixed: dict[int, torch.Tensor] = {}
 
     # --- creating and resetting -----------------------------------------------------------
     def init(self, B: int) -> SwarmState:
         """A fresh state for B swarms at t = 0: the initial PLs of the config, the others DR
         with zero error, empty interaction windows."""
-        if not isinstance(B, int) or B < 1:
+        if not isinstance(B, int) or isinstance(B, bool) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
         N, W, dev = self.cfg.N, self._W, self.device
-        zeros_i = torch.zeros((B, N), dtype=torch.int64, device=dev)
+        zeros_i = torch.zeros((B, N), dtype=torch.int32, device=dev)
         return SwarmState(
             t=torch.zeros(B, dtype=torch.int64, device=dev),
             mode=self._initial_mode.expand(B, N).clone(),
@@ -161,10 +188,8 @@ class Simulator:
             age=zeros_i.clone(),
             pd_elapsed=zeros_i.clone(),
             pd_needed=zeros_i.clone(),
-            win_all=torch.zeros((B, W, N), dtype=torch.int16, device=dev),
-            win_eff=torch.zeros((B, W, N), dtype=torch.int16, device=dev),
-            sum_all=torch.zeros((B, N), dtype=torch.int32, device=dev),
-            sum_eff=torch.zeros((B, N), dtype=torch.int32, device=dev),
+            window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
+            window_sum=torch.zeros((B, 2, N), dtype=torch.int32, device=dev),
             productive=zeros_i.clone(),
         )
 
@@ -180,14 +205,15 @@ class Simulator:
         mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
         if mask.shape != (B,):
             raise ValueError(f"mask has shape {tuple(mask.shape)}: must be ({B},)")
-        fresh = self.init(B)
         if initial_pl is not None:
             initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=self.device)
             if initial_pl.shape != (B, N):
                 raise ValueError(
                     f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {N})"
                 )
-            fresh.mode = torch.where(initial_pl, PL, DR)
+        fresh = self.init(B)
+        if initial_pl is not None:
+            fresh.mode = torch.where(initial_pl, PL, DR).to(torch.int8)
         for f in fields(state):
             old, new = getattr(state, f.name), getattr(fresh, f.name)
             m = mask.view((B,) + (1,) * (old.dim() - 1))
@@ -200,14 +226,21 @@ class Simulator:
         loss = self.loss_model.draw(B, generator)
         if self._exponential_pd:
             seconds = torch.empty((B, N), device=self.device).exponential_(
-                1.0 / self.cfg.tau_p, generator=generator
+                self.cfg.r_p, generator=generator
             )
-            pd_steps = torch.ceil(seconds / self.cfg.dt).to(torch.int64).clamp_(min=1)
+            pd_steps = seconds.div_(self.cfg.dt).ceil_().clamp_(min=1).to(torch.int32)
         else:
-            pd_steps = torch.full(
-                (B, N), self.cfg.tau_p_steps, dtype=torch.int64, device=self.device
-            )
+            pd_steps = self._pd_fixed.get(B)
+            if pd_steps is None:
+                pd_steps = torch.full((B, N), self.cfg.tau_p_steps, dtype=torch.int32,
+                                      device=self.device)
+                self._pd_fixed[B] = pd_steps
         a, b, valid = self.interaction_model.draw(state, generator)
+        if a.shape[1] > self._window_max:
+            raise RuntimeError(
+                f"{a.shape[1]} interaction events in one step overflow the "
+                f"{self._window_dtype} window counters; lower dt"
+            )
         return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid)
 
     def step(
@@ -222,109 +255,114 @@ class Simulator:
         switch = switch.to(torch.bool)
 
         # 1. switching
-        to_pd = switch & (s.mode == DR)
-        to_dr = switch & (s.mode == PL)
-        s.mode = torch.where(to_pd, PL_DAGGER, torch.where(to_dr, DR, s.mode))
-        s.pd_elapsed = torch.where(to_pd, 0, s.pd_elapsed)
-        s.pd_needed = torch.where(to_pd, draws.pd_steps, s.pd_needed)
-        s.err = torch.where(to_dr, 0.0, s.err)
-        s.age = torch.where(to_dr, 0, s.age)
+        if not self._skip_idle or bool(switch.any()):
+            to_pd = switch & (s.mode == DR)
+            to_dr = switch & (s.mode == PL)
+            s.mode.masked_fill_(to_pd, PL_DAGGER).masked_fill_(to_dr, DR)
+            s.pd_needed = torch.where(to_pd, draws.pd_steps, s.pd_needed)
+            s.err.masked_fill_(to_dr, 0.0)
+            s.age.masked_fill_(to_dr, 0)
 
         # 2. error growth of dead reckoners
         dr = s.mode == DR
         self.loss_model.advance(s, dr, draws.loss)
-        lost = dr & (s.err > self.const.err_thresh)
 
         # 3. interactions
-        new_all, new_eff = self._interact(s, dr, lost, draws)
+        if draws.ev_a.shape[1] > 0:
+            counts = self._interact(s, dr, draws)
+        else:
+            counts = None
 
         # 4. PL_dagger -> PL
         pd = s.mode == PL_DAGGER
-        s.pd_elapsed += pd
-        done = pd & (s.pd_elapsed >= s.pd_needed)
-        s.mode = torch.where(done, PL, s.mode)
-        s.err = torch.where(done, 0.0, s.err)
+        if not self._skip_idle or bool(pd.any()):
+            s.pd_elapsed += pd
+            done = pd & (s.pd_elapsed >= s.pd_needed)
+            s.mode.masked_fill_(done, PL)
+            s.err.masked_fill_(done, 0.0)
+            s.pd_elapsed.masked_fill_(done, 0)
 
-        # windows: replace the oldest step's counts by this step's
-        slot = (torch.arange(s.batch_size, device=self.device), s.t % self._W)
-        s.sum_all += new_all - s.win_all[slot]
-        s.sum_eff += new_eff - s.win_eff[slot]
-        s.win_all[slot] = new_all.to(torch.int16)
-        s.win_eff[slot] = new_eff.to(torch.int16)
+        # windows: this step's counts replace those of the step that leaves the window
+        B = s.batch_size
+        flat = s.window.view(B * self._W, 2, self.cfg.N)
+        slot = s.t % self._W + torch.arange(0, B * self._W, self._W, device=self.device)
+        s.window_sum -= flat.index_select(0, slot)
+        if counts is None:
+            flat.index_fill_(0, slot, 0)
+        else:
+            s.window_sum += counts
+            flat.index_copy_(0, slot, counts.to(self._window_dtype))
         s.t += 1
 
         # 5. productivity of the new state
         productive = (s.mode == DR) & (s.err <= self.const.err_thresh)
         s.productive += productive
         if self._team:
-            frac = productive.sum(dim=1, keepdim=True, dtype=torch.float32) / self.cfg.N
-            reward = (frac * self._dt_over_T).expand(-1, self.cfg.N)
+            frac = productive.sum(dim=1, keepdim=True, dtype=torch.float32)
+            reward = frac.mul_(self._dt_over_T / self.cfg.N).expand(-1, self.cfg.N)
         else:
-            reward = productive.to(torch.float32) * self._dt_over_T
+            reward = productive.to(torch.float32).mul_(self._dt_over_T)
         return StepResult(reward=reward, truncated=s.t >= self._n_steps)
 
-    def _interact(self, s, dr, lost, draws):
+    def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
+        """Apply the step's events; returns the (B, 2, N) counts (all, effective)."""
         B, N = s.batch_size, self.cfg.N
         a, b, valid = draws.ev_a, draws.ev_b, draws.ev_valid
-        if a.shape[1] == 0:
-            zero = torch.zeros((B, N), dtype=torch.int32, device=self.device)
-            return zero, zero
-        mode_a, mode_b = s.mode.gather(1, a), s.mode.gather(1, b)
-        dr_a, dr_b = mode_a == DR, mode_b == DR
-        eligible = dr if self._smart else lost
-        fix_a = valid & (mode_b == PL) & eligible.gather(1, a)
-        fix_b = valid & (mode_a == PL) & eligible.gather(1, b)
-        effective = valid & ((dr_a & (mode_b != DR)) | (dr_b & (mode_a != DR)))
-
         ends = torch.cat([a, b], dim=1)
-        fixed = torch.zeros((B, N), dtype=torch.int32, device=self.device)
-        fixed.scatter_add_(1, ends, torch.cat([fix_a, fix_b], dim=1).to(torch.int32))
-        new_all = torch.zeros((B, N), dtype=torch.int32, device=self.device)
-        new_all.scatter_add_(1, ends, torch.cat([valid, valid], dim=1).to(torch.int32))
-        new_eff = torch.zeros((B, N), dtype=torch.int32, device=self.device)
-        new_eff.scatter_add_(1, ends, torch.cat([effective, effective], dim=1).to(torch.int32))
+        mode_ends = s.mode.gather(1, ends)
+        mode_a, mode_b = mode_ends.chunk(2, dim=1)
+        other_pl = torch.cat([mode_b, mode_a], dim=1) == PL
+        if self._smart:
+            eligible = dr
+        else:
+            eligible = dr & (s.err > self.const.err_thresh)
+        valid2 = torch.cat([valid, valid], dim=1)
+        fix = valid2 & other_pl & eligible.gather(1, ends)
+        dr_a, dr_b = mode_a == DR, mode_b == DR
+        effective = valid & ((dr_a & ~dr_b) | (dr_b & ~dr_a))
 
-        corrected = fixed > 0
-        s.err = torch.where(corrected, 0.0, s.err)
-        s.age = torch.where(corrected, 0, s.age)
-        return new_all, new_eff
+        counts = torch.zeros((B, 3, N), dtype=torch.int32, device=self.device)
+        counts[:, 0].scatter_add_(1, ends, valid2.to(torch.int32))
+        counts[:, 1].scatter_add_(1, ends, torch.cat([effective, effective], dim=1).to(torch.int32))
+        counts[:, 2].scatter_add_(1, ends, fix.to(torch.int32))
+        corrected = counts[:, 2] > 0
+        s.err.masked_fill_(corrected, 0.0)
+        s.age.masked_fill_(corrected, 0)
+        return counts[:, :2]
 
     # --- what the robots see ----------------------------------------------------------------
     def agent_state(self, state: SwarmState) -> torch.Tensor:
         """B x N int64 :class:`AgentState` codes."""
-        lost = (state.mode == DR) & (state.err > self.const.err_thresh)
-        return torch.where(state.mode == DR, lost.to(torch.int64), state.mode + 1)
+        mode = state.mode.to(torch.int64)
+        lost = (mode == DR) & (state.err > self.const.err_thresh)
+        return mode + (mode > DR) + lost
 
     def gamma(self, state: SwarmState) -> torch.Tensor:
         """B x N disorientation gamma = 1 - exp(-|dp| / dp0)."""
-        return -torch.expm1(-state.err / self.const.dp0)
+        return -torch.expm1(state.err * self._neg_inv_dp0)
 
-    def rates(self, state: SwarmState) -> tuple[torch.Tensor, torch.Tensor]:
-        """Windowed interaction rates (all, effective), 1/s: the count in the last window
-        divided by the time the window covers so far (zero at t = 0)."""
-        elapsed = torch.clamp(state.t, max=self._W).to(torch.float32) * self.cfg.dt
-        denom = torch.clamp(elapsed, min=self.cfg.dt).unsqueeze(1)
-        return state.sum_all / denom, state.sum_eff / denom
+    def rates(self, state: SwarmState) -> torch.Tensor:
+        """B x 2 x N windowed interaction rates (all, effective), 1/s: the count in the last
+        window divided by the time the window covers so far, min(t, tau_window) (zero at
+        t = 0)."""
+        covered = torch.clamp(state.t, min=1, max=self._W).to(torch.float32).mul_(self.cfg.dt)
+        return state.window_sum / covered.view(-1, 1, 1)
 
-    def observe(self, state: SwarmState) -> torch.Tensor:
-        """B x N x OBS_DIM float32 observations, in the order of :data:`OBS_FIELDS`."""
-        code = self.agent_state(state)
-        mode_1hot = torch.nn.functional.one_hot(state.mode, 3).to(torch.float32)
-        progress = torch.where(
-            state.mode == PL_DAGGER,
-            torch.clamp(state.pd_elapsed * (self.cfg.dt / self.cfg.tau_p), max=1.0),
-            0.0,
-        )
-        rate_all, rate_eff = self.rates(state)
-        time_frac = (state.t.to(torch.float32) / self._n_steps).unsqueeze(1).expand_as(rate_all)
+    def observe(self, state: SwarmState, code: torch.Tensor | None = None) -> torch.Tensor:
+        """B x N x OBS_DIM float32 observations, in the order of :data:`OBS_FIELDS`.
+
+        ``code`` is :meth:`agent_state`, when the caller has it already."""
+        if code is None:
+            code = self.agent_state(state)
+        B, N = code.shape
+        progress = state.pd_elapsed.to(torch.float32).mul_(self._progress_per_step).clamp_(max=1.0)
+        time_frac = (state.t.to(torch.float32) / self._n_steps).view(B, 1, 1).expand(B, N, 1)
         parts = (
             self.gamma(state).unsqueeze(2),
-            (code == AgentState.DR_Lost).to(torch.float32).unsqueeze(2),
-            mode_1hot,
-            progress.to(torch.float32).unsqueeze(2),
-            rate_all.unsqueeze(2),
-            rate_eff.unsqueeze(2),
-            time_frac.unsqueeze(2),
+            self._code_features[code],
+            progress.unsqueeze(2),
+            self.rates(state).transpose(1, 2),
+            time_frac,
         )
         return torch.cat(parts, dim=2)
 
@@ -339,12 +377,14 @@ class Simulator:
         At truncation its mean over robots is the episode's <Pi/N>, the team return."""
         return state.productive.to(torch.float64) / self._n_steps
 
-    def global_state(self, state: SwarmState, obs: torch.Tensor | None = None) -> torch.Tensor:
+    def global_state(
+        self, state: SwarmState, obs: torch.Tensor | None = None, code: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """B x (N * OBS_DIM + 4) float32: every robot's observation, then the fraction of
         the swarm in each AgentState (for centralized critics)."""
+        if code is None:
+            code = self.agent_state(state)
         if obs is None:
-            obs = self.observe(state)
-        code = self.agent_state(state)
-        counts = torch.nn.functional.one_hot(code, 4).sum(dim=1).to(torch.float32)
-        return torch.cat([obs.flatten(1), counts / self.cfg.N], dim=1)
-
+            obs = self.observe(state, code)
+        fractions = self._code_one_hot[code].mean(dim=1)
+        return torch.cat([obs.flatten(1), fractions], dim=1)

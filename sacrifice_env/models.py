@@ -53,7 +53,7 @@ class DeterministicLoss:
 
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
         state.age += dr
-        state.err = torch.where(dr, self._scale * state.age, state.err)
+        state.err = torch.where(dr, state.age * self._scale, state.err)
 
 
 class PoissonLoss:
@@ -83,6 +83,8 @@ class _WellMixed:
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         self._N = cfg.N
         self._device = const.err_thresh.device
+        self._per_step = cfg.r_int * cfg.dt
+        self._none: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
 
     def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
         raise NotImplementedError
@@ -90,10 +92,15 @@ class _WellMixed:
     def draw(self, state, generator):
         counts = self._counts(state, generator)
         B = counts.shape[0]
-        M = int(counts.max()) if B else 0
+        M = int(counts.max())
+        if M == 0:
+            if B not in self._none:
+                empty = torch.zeros((B, 0), dtype=torch.int64, device=self._device)
+                self._none[B] = (empty, empty, empty.to(torch.bool))
+            return self._none[B]
         a = torch.randint(self._N, (B, M), generator=generator, device=self._device)
         b = torch.randint(self._N - 1, (B, M), generator=generator, device=self._device)
-        b = b + (b >= a)  # uniform over the N - 1 robots other than a
+        b += b >= a  # uniform over the N - 1 robots other than a
         valid = torch.arange(M, device=self._device) < counts.unsqueeze(1)
         return a, b, valid
 
@@ -104,22 +111,24 @@ class PeriodicInteractions(_WellMixed):
 
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         super().__init__(cfg, const)
-        self._per_step = cfg.r_int * cfg.dt
+        self._table = self._formula(torch.arange(cfg.n_steps, device=self._device))
 
-    def _counts(self, state, generator):
-        # float64 and a small tolerance so that event times on step ends count once
-        t = state.t.to(torch.float64)
+    def _formula(self, t: torch.Tensor) -> torch.Tensor:
+        # float64 and a small tolerance so that an event time on a step end counts once
+        t = t.to(torch.float64)
         upto = torch.floor((t + 1) * self._per_step + 1e-9)
         before = torch.floor(t * self._per_step + 1e-9)
         return (upto - before).to(torch.int64)
 
+    def _counts(self, state, generator):
+        # within the episode, a lookup; the formula covers steps past T
+        if bool((state.t < self._table.shape[0]).all()):
+            return self._table[state.t]
+        return self._formula(state.t)
+
 
 class PoissonInteractions(_WellMixed):
     """Events at swarm-wide rate r_int, a Poisson number per step."""
-
-    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
-        super().__init__(cfg, const)
-        self._per_step = cfg.r_int * cfg.dt
 
     def _counts(self, state, generator):
         B = state.t.shape[0]
