@@ -28,6 +28,8 @@ REWARDS = ("team", "individual")
 # Most interaction events one step may hold on average; beyond it the per-step event
 # tensors (B x events) and the int16 window counters stop making sense: lower dt instead.
 MAX_EVENTS_PER_STEP = 10_000.0
+# Step counters are float32 in the core, exact up to 2**24.
+MAX_STEPS = 2**24
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,8 @@ class SwarmConfig:
             raise ValueError(
                 f"T={self.T!r} out of range: must be a whole number of steps dt={self.dt!r}"
             )
+        if ratio > MAX_STEPS:
+            raise ValueError(f"T={self.T!r} out of range: T / dt must be <= {MAX_STEPS} steps")
         _check_real(self, "gamma_thresh", low=0.0, high=1.0, low_open=True, high_open=True)
         self._check_dp0()
         _check_choice(self, "loss", LOSS_MODELS)

@@ -72,11 +72,13 @@ class SwarmState:
     """The state of B swarms; every tensor has the batch as its first dimension."""
 
     t: torch.Tensor  # (B,) int64 steps elapsed
-    mode: torch.Tensor  # (B, N) int8 DR / PL_DAGGER / PL
+    mode: torch.Tensor  # (B, N) int64 DR / PL_DAGGER / PL
     err: torch.Tensor  # (B, N) float32 |delta p|, metres (frozen in PL_dagger, 0 for PL)
-    age: torch.Tensor  # (B, N) int32 steps as a DR since the last correction
-    pd_elapsed: torch.Tensor  # (B, N) int32 steps spent in the current PL_dagger (0 outside)
-    pd_needed: torch.Tensor  # (B, N) int32 steps the current PL_dagger lasts
+    # Step counts are float32 (exact below 2**24 steps, which the config enforces) because
+    # they feed float arithmetic every step, and conversions dominate at small B.
+    age: torch.Tensor  # (B, N) steps since the last correction (meaningful for DRs)
+    pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
+    pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
     window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
     productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
@@ -108,7 +110,7 @@ class Draws:
     """The randomness of one step for B swarms (see :meth:`Simulator.draw`)."""
 
     loss: torch.Tensor | None  # loss model's draw, (B, N) or None
-    pd_steps: torch.Tensor  # (B, N) int32 PL_dagger length for robots that switch now
+    pd_steps: torch.Tensor  # (B, N) float32 PL_dagger length in steps, for robots that switch now
     ev_a: torch.Tensor  # (B, M) int64 first robot of each event
     ev_b: torch.Tensor  # (B, M) int64 second robot
     ev_valid: torch.Tensor  # (B, M) bool the event happens
@@ -127,6 +129,7 @@ class Draws:
 class StepResult:
     reward: torch.Tensor  # (B, N) float32
     truncated: torch.Tensor  # (B,) bool
+    code: torch.Tensor  # (B, N) int64 AgentState codes of the new state
 
 
 # Rows indexed by AgentState code: the lost flag and the one-hot mode of the observation.
@@ -155,7 +158,7 @@ class Simulator:
         self.const = Constants(dp0=dp0, err_thresh=thr)
         self.loss_model = LOSS_MODELS[cfg.loss](cfg, self.const)
         self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const)
-        self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int8, device=self.device)
+        self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
         self._n_steps = cfg.n_steps
@@ -172,6 +175,7 @@ class Simulator:
         self._code_features = _CODE_FEATURES.to(self.device)
         self._code_one_hot = _CODE_ONE_HOT.to(self.device)
         self._pd_fixed: dict[int, torch.Tensor] = {}
+        self._slot_base: dict[int, torch.Tensor] = {}
 
     # --- creating and resetting -----------------------------------------------------------
     def init(self, B: int) -> SwarmState:
@@ -180,17 +184,17 @@ class Simulator:
         if not isinstance(B, int) or isinstance(B, bool) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
         N, W, dev = self.cfg.N, self._W, self.device
-        zeros_i = torch.zeros((B, N), dtype=torch.int32, device=dev)
+        zeros_f = torch.zeros((B, N), dtype=torch.float32, device=dev)
         return SwarmState(
             t=torch.zeros(B, dtype=torch.int64, device=dev),
             mode=self._initial_mode.expand(B, N).clone(),
-            err=torch.zeros((B, N), dtype=torch.float32, device=dev),
-            age=zeros_i.clone(),
-            pd_elapsed=zeros_i.clone(),
-            pd_needed=zeros_i.clone(),
+            err=zeros_f.clone(),
+            age=zeros_f.clone(),
+            pd_elapsed=zeros_f.clone(),
+            pd_needed=zeros_f.clone(),
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
             window_sum=torch.zeros((B, 2, N), dtype=torch.int32, device=dev),
-            productive=zeros_i.clone(),
+            productive=torch.zeros((B, N), dtype=torch.int32, device=dev),
         )
 
     def reset(
@@ -213,7 +217,7 @@ class Simulator:
                 )
         fresh = self.init(B)
         if initial_pl is not None:
-            fresh.mode = torch.where(initial_pl, PL, DR).to(torch.int8)
+            fresh.mode = torch.where(initial_pl, PL, DR)
         for f in fields(state):
             old, new = getattr(state, f.name), getattr(fresh, f.name)
             m = mask.view((B,) + (1,) * (old.dim() - 1))
@@ -228,12 +232,11 @@ class Simulator:
             seconds = torch.empty((B, N), device=self.device).exponential_(
                 self.cfg.r_p, generator=generator
             )
-            pd_steps = seconds.div_(self.cfg.dt).ceil_().clamp_(min=1).to(torch.int32)
+            pd_steps = seconds.div_(self.cfg.dt).ceil_().clamp_(min=1)
         else:
             pd_steps = self._pd_fixed.get(B)
             if pd_steps is None:
-                pd_steps = torch.full((B, N), self.cfg.tau_p_steps, dtype=torch.int32,
-                                      device=self.device)
+                pd_steps = torch.full((B, N), float(self.cfg.tau_p_steps), device=self.device)
                 self._pd_fixed[B] = pd_steps
         a, b, valid = self.interaction_model.draw(state, generator)
         if a.shape[1] > self._window_max:
@@ -252,7 +255,8 @@ class Simulator:
     def apply(self, state: SwarmState, switch: torch.Tensor, draws: Draws) -> StepResult:
         """Advance every swarm of ``state`` by one step, in place (see the module doc)."""
         s = state
-        switch = switch.to(torch.bool)
+        if switch.dtype != torch.bool:
+            switch = switch.to(torch.bool)
 
         # 1. switching
         if not self._skip_idle or bool(switch.any()):
@@ -285,7 +289,10 @@ class Simulator:
         # windows: this step's counts replace those of the step that leaves the window
         B = s.batch_size
         flat = s.window.view(B * self._W, 2, self.cfg.N)
-        slot = s.t % self._W + torch.arange(0, B * self._W, self._W, device=self.device)
+        base = self._slot_base.get(B)
+        if base is None:
+            base = self._slot_base[B] = torch.arange(0, B * self._W, self._W, device=self.device)
+        slot = s.t % self._W + base
         s.window_sum -= flat.index_select(0, slot)
         if counts is None:
             flat.index_fill_(0, slot, 0)
@@ -294,15 +301,16 @@ class Simulator:
             flat.index_copy_(0, slot, counts.to(self._window_dtype))
         s.t += 1
 
-        # 5. productivity of the new state
-        productive = (s.mode == DR) & (s.err <= self.const.err_thresh)
+        # 5. productivity of the new state (steps 3-4 turn no one into a DR or out of one)
+        productive = dr & (s.err <= self.const.err_thresh)
         s.productive += productive
+        code = torch.where(dr, ~productive, s.mode + 1)
         if self._team:
             frac = productive.sum(dim=1, keepdim=True, dtype=torch.float32)
             reward = frac.mul_(self._dt_over_T / self.cfg.N).expand(-1, self.cfg.N)
         else:
             reward = productive.to(torch.float32).mul_(self._dt_over_T)
-        return StepResult(reward=reward, truncated=s.t >= self._n_steps)
+        return StepResult(reward=reward, truncated=s.t >= self._n_steps, code=code)
 
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
         """Apply the step's events; returns the (B, 2, N) counts (all, effective)."""
@@ -333,9 +341,8 @@ class Simulator:
     # --- what the robots see ----------------------------------------------------------------
     def agent_state(self, state: SwarmState) -> torch.Tensor:
         """B x N int64 :class:`AgentState` codes."""
-        mode = state.mode.to(torch.int64)
-        lost = (mode == DR) & (state.err > self.const.err_thresh)
-        return mode + (mode > DR) + lost
+        dr = state.mode == DR
+        return torch.where(dr, state.err > self.const.err_thresh, state.mode + 1)
 
     def gamma(self, state: SwarmState) -> torch.Tensor:
         """B x N disorientation gamma = 1 - exp(-|dp| / dp0)."""
@@ -355,7 +362,7 @@ class Simulator:
         if code is None:
             code = self.agent_state(state)
         B, N = code.shape
-        progress = state.pd_elapsed.to(torch.float32).mul_(self._progress_per_step).clamp_(max=1.0)
+        progress = (state.pd_elapsed * self._progress_per_step).clamp_(max=1.0)
         time_frac = (state.t.to(torch.float32) / self._n_steps).view(B, 1, 1).expand(B, N, 1)
         parts = (
             self.gamma(state).unsqueeze(2),

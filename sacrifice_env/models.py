@@ -52,7 +52,9 @@ class DeterministicLoss:
         return None
 
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
-        state.age += dr
+        # every clock ticks; a correction or a switch back to DR restarts it, so it is
+        # the time since the last correction for every DR, and only DRs read it
+        state.age += 1.0
         state.err = torch.where(dr, state.age * self._scale, state.err)
 
 
@@ -72,7 +74,7 @@ class PoissonLoss:
         return torch.rand((B, self._N), generator=generator, device=self._device)
 
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: torch.Tensor) -> None:
-        state.age += dr
+        state.age += 1.0
         newly_lost = dr & (draw < self._p) & (state.err <= self._thresh)
         state.err = torch.where(newly_lost, self._jump, state.err)
 

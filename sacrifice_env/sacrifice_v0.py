@@ -175,7 +175,7 @@ class SacrificeParallelEnv(ParallelEnv):
         switch = self._parse_actions(actions)
         self._switch.copy_(torch.from_numpy(switch).unsqueeze(0))
         result = self.sim.step(self._state, self._switch, self._generator)
-        self._refresh()
+        self._refresh(result.code)
         rewards = dict(zip(self.agents, result.reward[0].tolist()))
         truncated = bool(result.truncated[0])
         terminations = dict.fromkeys(self.agents, False)
@@ -184,8 +184,6 @@ class SacrificeParallelEnv(ParallelEnv):
         if truncated:
             self._done = True
             self.agents = []
-        if self.render_mode == "ansi":
-            self._last_line = self._ansi()
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
@@ -213,38 +211,42 @@ class SacrificeParallelEnv(ParallelEnv):
         """Validate every action before anything changes; returns N bools (switch)."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> 0 or 1, got {type(actions).__name__}")
-        for agent in actions:
-            if agent not in self._index:
-                raise ValueError(f"unknown agent {agent!r} in actions")
-        switch = np.zeros(len(self.possible_agents), dtype=bool)
-        for agent in self.agents:
-            if agent not in actions:
-                raise ValueError(f"no action for live agent {agent!r}")
-            switch[self._index[agent]] = _action_value(agent, actions[agent])
+        unknown = actions.keys() - self._index.keys()
+        if unknown:
+            raise ValueError(f"unknown agent(s) {sorted(map(str, unknown))} in actions")
+        try:
+            values = [actions[a] for a in self.agents]
+        except KeyError as missing:
+            raise ValueError(f"no action for live agent {missing.args[0]!r}") from None
+        if all(v.__class__ in _PLAIN_INTS and (v == 0 or v == 1) for v in values):
+            switch = np.array(values, dtype=bool)  # the common case, checked cheaply
+        else:
+            switch = np.array([_action_value(a, v) for a, v in zip(self.agents, values)], dtype=bool)
         return switch
 
-    def _refresh(self) -> None:
-        obs = self.sim.observe(self._state)
+    def _refresh(self, code: torch.Tensor | None = None) -> None:
+        if code is None:
+            code = self.sim.agent_state(self._state)
+        obs = self.sim.observe(self._state, code)
         self._obs = obs[0].numpy(force=True)
-        self._global = self.sim.global_state(self._state, obs)[0].numpy(force=True)
-        self._code = self.sim.agent_state(self._state)[0].tolist()
+        self._global = self.sim.global_state(self._state, obs, code)[0].numpy(force=True)
+        self._code = code[0].tolist()
         self._prod = self.sim.productivity(self._state)[0].tolist()
 
     def _obs_dict(self) -> dict[str, np.ndarray]:
-        return {a: self._obs[i] for i, a in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, self._obs))
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         gamma = self._obs[:, 0].tolist()
-        infos = {}
-        for i, a in enumerate(self.possible_agents):
-            code = self._code[i]
-            infos[a] = {
+        return {
+            a: {
                 "state": code,
-                "gamma": gamma[i],
-                "action_mask": _MASK_PL_DAGGER if code == AgentState.PL_dagger else _MASK_FREE,
-                "productivity": self._prod[i],
+                "gamma": g,
+                "action_mask": _MASK_PL_DAGGER if code == _PL_DAGGER_CODE else _MASK_FREE,
+                "productivity": p,
             }
-        return infos
+            for a, code, g, p in zip(self.possible_agents, self._code, gamma, self._prod)
+        }
 
     def _ansi(self) -> str:
         t = int(self._state.t[0]) * self.config.dt
@@ -263,7 +265,13 @@ _MASK_FREE.flags.writeable = False
 _MASK_PL_DAGGER.flags.writeable = False
 
 
+_PL_DAGGER_CODE = int(AgentState.PL_dagger)
+_PLAIN_INTS = frozenset({int, np.int64, np.int32, np.int16, np.int8, np.uint8})
+
+
 def _action_value(agent: str, action: Any) -> bool:
+    if action.__class__ in _PLAIN_INTS and (action == 0 or action == 1):
+        return action == 1  # the common case, without the general checks below
     if isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer):
         action = action.item()
     if isinstance(action, (bool, np.bool_)) or not isinstance(action, Integral):
