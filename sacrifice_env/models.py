@@ -41,12 +41,17 @@ class InteractionModel(Protocol):
 
 class DeterministicLoss:
     """Paper section 5: the error grows linearly, so a DR is lost exactly tau_L after its
-    last correction, whatever its dp0 (the growth speed is dp0-scaled)."""
+    last correction, whatever its dp0 (the growth speed is dp0-scaled).
+
+    The error stops growing at ``MAX_ERR_OVER_DP0`` * dp0 (gamma = 1 - 3e-7): past that,
+    gamma would round to exactly 1 in float32, and the robot is long lost anyway."""
+
+    MAX_ERR_OVER_DP0 = 15.0
 
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
-        # err = err_thresh * age / tau_L_steps; age == tau_L_steps gives err_thresh exactly,
-        # which is not lost (the test is strict), so the crossing is exactly at tau_L.
-        self._scale = const.err_thresh / cfg.tau_L_steps
+        self._L = cfg.tau_L_steps
+        self._thresh = const.err_thresh
+        self._max_ratio = self.MAX_ERR_OVER_DP0 / -math.log1p(-cfg.gamma_thresh)
 
     def draw(self, B: int, generator: torch.Generator) -> None:
         return None
@@ -55,7 +60,11 @@ class DeterministicLoss:
         # every clock ticks; a correction or a switch back to DR restarts it, so it is
         # the time since the last correction for every DR, and only DRs read it
         state.age += 1.0
-        state.err = torch.where(dr, state.age * self._scale, state.err)
+        # err = err_thresh * (age / tau_L_steps): the true division gives exactly 1 at
+        # age == tau_L_steps, so err == err_thresh there, which is not lost (the test is
+        # strict) and the crossing falls exactly tau_L after the correction
+        ratio = torch.div(state.age, self._L).clamp_(max=self._max_ratio)
+        state.err = torch.where(dr, ratio * self._thresh, state.err)
 
 
 class PoissonLoss:
@@ -111,9 +120,14 @@ class PeriodicInteractions(_WellMixed):
     """One event every tau_int exactly (the paper's simulation), the first at t = tau_int.
     The step from t to t + dt holds the events whose times fall in (t, t + dt]."""
 
+    TABLE_STEPS = 1_000_000
+
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         super().__init__(cfg, const)
-        self._table = self._formula(torch.arange(cfg.n_steps, device=self._device))
+        # event counts of every step of an episode, looked up instead of recomputed; very
+        # long episodes use the formula alone rather than hold a table of that size
+        steps = min(cfg.n_steps, self.TABLE_STEPS)
+        self._table = self._formula(torch.arange(steps, device=self._device))
 
     def _formula(self, t: torch.Tensor) -> torch.Tensor:
         # float64 and a small tolerance so that an event time on a step end counts once
