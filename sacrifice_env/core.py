@@ -127,7 +127,7 @@ class Draws:
 
 @dataclass
 class StepResult:
-    reward: torch.Tensor  # (B, N) float32
+    reward: torch.Tensor  # (B, N) float64
     truncated: torch.Tensor  # (B,) bool
     code: torch.Tensor  # (B, N) int64 AgentState codes of the new state
 
@@ -305,11 +305,12 @@ class Simulator:
         productive = dr & (s.err <= self.const.err_thresh)
         s.productive += productive
         code = torch.where(dr, ~productive, s.mode + 1)
+        # float64, so that the return sums to <Pi/N> to double precision
         if self._team:
-            frac = productive.sum(dim=1, keepdim=True, dtype=torch.float32)
+            frac = productive.sum(dim=1, keepdim=True, dtype=torch.float64)
             reward = frac.mul_(self._dt_over_T / self.cfg.N).expand(-1, self.cfg.N)
         else:
-            reward = productive.to(torch.float32).mul_(self._dt_over_T)
+            reward = productive.to(torch.float64).mul_(self._dt_over_T)
         return StepResult(reward=reward, truncated=s.t >= self._n_steps, code=code)
 
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
