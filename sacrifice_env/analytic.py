@@ -95,8 +95,11 @@ def collaborative_steady_state(N, r_L, r_int, tau_p, r_ms) -> Occupancy:
         ratio = r_ms * tau_p  # r_ms / r_p
         b = r_ms + r_L * (2.0 + ratio)
         lost = 2.0 * r_L * N / (b + np.hypot(b, 2.0 * np.sqrt(k * r_L * N)))
-        lost = np.where(np.isinf(r_ms), 0.0, lost)
-        dagger = np.where(np.isinf(r_ms), N * r_L * tau_p / (1.0 + r_L * tau_p), ratio * lost)
+        # r_ms so large that r_ms * tau_p overflows behaves as r_ms = inf (individual
+        # switching): nobody stays lost, and PL_dagger holds the eq. (6) share
+        huge = ~np.isfinite(b)
+        lost = np.where(huge, 0.0, lost)
+        dagger = np.where(huge, N * r_L * tau_p / (1.0 + r_L * tau_p), ratio * lost)
     pl = lost
     not_lost = N - lost - dagger - pl
     return Occupancy(*(a[()] if a.ndim == 0 else a for a in (not_lost, lost, dagger, pl)))
@@ -236,22 +239,30 @@ def individual_transient(r_L, tau_p, n0, t_eval):
     return sol.y.T
 
 
-def collaborative_jacobian(N, r_L, r_int, tau_p, r_ms):
+def collaborative_jacobian(N, r_L, r_int, tau_p, r_ms) -> np.ndarray:
     """Jacobian of eq. (8) at its steady state, in the reduced coordinates (L, D, P)
-    (NL = N - L - D - P removes the zero eigenvalue of conservation)."""
+    (NL = N - L - D - P removes the zero eigenvalue of conservation).
+
+    Broadcasts like the other functions; the result has shape ``broadcast + (3, 3)``."""
+    N, r_L, r_int, tau_p, r_ms = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (N, r_L, r_int, tau_p, r_ms))
+    )
     occ = collaborative_steady_state(N, r_L, r_int, tau_p, r_ms)
-    k = float(pair_rate(N, r_int))
-    lost, pl = float(occ.DR_Lost), float(occ.PL)
+    k = pair_rate(N, r_int)
+    lost, pl = np.asarray(occ.DR_Lost), np.asarray(occ.PL)
     r_p = 1.0 / tau_p
-    return np.array([
+    zero = np.zeros_like(N)
+    rows = [
         [-r_L - r_ms - k * pl, -r_L, -r_L - k * lost],
-        [r_ms, -r_p, 0.0],
-        [0.0, r_p, -r_ms],
-    ])
+        [r_ms, -r_p, zero],
+        [zero, r_p, -r_ms],
+    ]
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def collaborative_eigenvalues(N, r_L, r_int, tau_p, r_ms) -> np.ndarray:
-    """Eigenvalues of :func:`collaborative_jacobian`; all real parts < 0 means stable."""
+    """Eigenvalues of :func:`collaborative_jacobian`, shape ``broadcast + (3,)``; all real
+    parts < 0 means the steady state is stable."""
     return np.linalg.eigvals(collaborative_jacobian(N, r_L, r_int, tau_p, r_ms))
 
 
