@@ -171,8 +171,10 @@ def demo(args: argparse.Namespace) -> int:
         print(f"{r['strategy']:<24s} {r['sim_steady_mean']:8.4f} ± {r['sim_steady_ci95']:.4f} "
               f"{r['sim_episode_mean']:8.4f} ± {r['sim_episode_ci95']:.4f} {r['analytic']:9.4f}  "
               f"{r['ratio_steady_to_analytic']:12.3f}  {r['analytic_source']}")
-    print("(± is a 95% confidence interval over runs. The simulation's loss is deterministic, "
-          "tau_L after a correction, where eq. 2 assumes a memoryless rate 1/tau_L.)")
+    print("± is a 95% confidence interval over runs. The simulation's loss is deterministic "
+          "(lost tau_L after a correction) where eqs. 2 and 6 assume a memoryless rate 1/tau_L;\n"
+          "individual switching is then periodic (tau_L + tau_p + 2 dt), so its half-episode "
+          "average depends on the phase and its whole-episode one is the fairer figure.")
     if args.out is not None:
         print(f"wrote {args.out}")
     return 0
