@@ -1,0 +1,201 @@
+"""Bad input raises ValueError naming what is wrong, before anything changes."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from conftest import assert_same_state, snapshot
+from sacrifice_env import make_config
+from sacrifice_env.sacrifice_v0 import parallel_env
+
+
+@pytest.fixture
+def stepped_env():
+    """An env some steps into an episode, so that a change of state would show."""
+    env = parallel_env(preset="meanfield", N=4, T=20.0, initial_pl=1)
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step({a: int(i == 0) for i, a in enumerate(env.agents)})
+    return env
+
+
+def _frozen(env):
+    """Everything a failed step must leave alone: the core state, the generator, state()."""
+    return snapshot(env._state), env._generator.get_state().clone(), env.state().copy()
+
+
+def _assert_unchanged(env, before):
+    core, gen, global_state = before
+    assert_same_state(snapshot(env._state), core, "core state after a rejected step")
+    assert np.array_equal(env._generator.get_state().numpy(), gen.numpy())
+    np.testing.assert_array_equal(env.state(), global_state)
+
+
+@pytest.mark.parametrize("action", [2, -1, 0.5, float("nan"), "1", None, True, 1.0, [1]])
+def test_bad_action_names_the_agent_and_changes_nothing(stepped_env, action):
+    env = stepped_env
+    actions = dict.fromkeys(env.agents, 0)
+    actions["robot_2"] = action
+    before = _frozen(env)
+    with pytest.raises(ValueError, match="robot_2"):
+        env.step(actions)
+    _assert_unchanged(env, before)
+    env.step(dict.fromkeys(env.agents, 0))  # and the env still works
+
+
+@pytest.mark.parametrize("action", [0, 1, np.int64(1), np.int8(0), np.array(1)])
+def test_integer_like_actions_are_accepted(stepped_env, action):
+    actions = dict.fromkeys(stepped_env.agents, 0)
+    actions["robot_1"] = action
+    stepped_env.step(actions)
+
+
+def test_unknown_agent_is_named_and_changes_nothing(stepped_env):
+    env = stepped_env
+    actions = dict.fromkeys(env.agents, 0)
+    actions["robot_9"] = 0
+    before = _frozen(env)
+    with pytest.raises(ValueError, match="robot_9"):
+        env.step(actions)
+    _assert_unchanged(env, before)
+
+
+def test_missing_live_agent_is_named_and_changes_nothing(stepped_env):
+    env = stepped_env
+    actions = dict.fromkeys(env.agents, 0)
+    del actions["robot_3"]
+    before = _frozen(env)
+    with pytest.raises(ValueError, match="robot_3"):
+        env.step(actions)
+    _assert_unchanged(env, before)
+
+
+def test_actions_not_a_dict(stepped_env):
+    before = _frozen(stepped_env)
+    with pytest.raises(ValueError, match="dict"):
+        stepped_env.step([0, 0, 0, 0])
+    _assert_unchanged(stepped_env, before)
+
+
+def test_step_before_reset():
+    env = parallel_env(N=2, T=2.0)
+    with pytest.raises(ValueError, match="reset"):
+        env.step({"robot_0": 0, "robot_1": 0})
+    with pytest.raises(ValueError, match="reset"):
+        env.state()
+
+
+def test_step_after_truncation():
+    env = parallel_env(preset="meanfield", N=2, T=1.0)
+    env.reset(seed=0)
+    while env.agents:
+        env.step(dict.fromkeys(env.agents, 0))
+    before = _frozen(env)
+    with pytest.raises(ValueError, match="truncat"):
+        env.step({"robot_0": 0, "robot_1": 0})
+    with pytest.raises(ValueError, match="truncat"):
+        env.step({})
+    _assert_unchanged(env, before)
+    env.reset(seed=1)  # a reset starts a new episode
+    env.step(dict.fromkeys(env.agents, 0))
+
+
+def test_unknown_agent_in_space_queries():
+    env = parallel_env(N=2, T=2.0)
+    with pytest.raises(ValueError, match="robot_2"):
+        env.observation_space("robot_2")
+    with pytest.raises(ValueError, match="robot_2"):
+        env.action_space("robot_2")
+
+
+N = 4
+BAD_FIELDS = [
+    ("N", 1), ("N", 2.5), ("N", "3"), ("N", True),
+    ("dt", 0), ("dt", -1), ("dt", float("nan")), ("dt", float("inf")), ("dt", "0.1"),
+    ("T", 0), ("T", 2.01), ("T", -2.0), ("T", None),
+    ("gamma_thresh", 0), ("gamma_thresh", 1), ("gamma_thresh", 1.5),
+    ("dp0", 0), ("dp0", -1.0), ("dp0", [1.0, 1.0]), ("dp0", [1.0, 1.0, -1.0, 1.0]),
+    ("dp0", [1.0, float("nan"), 1.0, 1.0]), ("dp0", "1.0"),
+    ("loss", "foo"), ("loss", None),
+    ("r_L", 0), ("r_L", float("inf")), ("r_L", -0.1),
+    ("interactions", "foo"),
+    ("r_int", -1), ("r_int", float("nan")),
+    ("collaboration", "x"),
+    ("tau_p", 0), ("tau_p", -3.0),
+    ("pl_dagger", "x"),
+    ("tau_window", 0), ("tau_window", -1.0),
+    ("initial_pl", -1), ("initial_pl", N + 1), ("initial_pl", [0, 0]), ("initial_pl", [N]),
+    ("initial_pl", [-1]), ("initial_pl", 1.5),
+    ("reward", "x"),
+    ("tau_L", 0), ("tau_L", float("inf")),
+    ("tau_int", 0), ("tau_int", -2.0),
+]
+
+
+def _field_message(field):
+    # the message starts with the field's name (dp0[i] / "initial_pl index" for one entry)
+    return rf"^{re.escape(field)}\b"
+
+
+@pytest.mark.parametrize("field, value", BAD_FIELDS, ids=[f"{f}={v!r}" for f, v in BAD_FIELDS])
+def test_bad_config_field_is_named(field, value):
+    kw = dict(N=N, dt=0.02, T=2.0)
+    kw[field] = value
+    with pytest.raises(ValueError, match=_field_message(field)):
+        make_config("paper_abm", **kw)
+    with pytest.raises(ValueError, match=_field_message(field)):
+        parallel_env(preset="paper_abm", **kw)
+
+
+@pytest.mark.parametrize("field, bad", [("r_int", -1.0), ("tau_p", 0.0), ("N", 1)])
+def test_bad_value_message_gives_value_and_range(field, bad):
+    with pytest.raises(ValueError) as info:
+        make_config("paper_abm", **{field: bad})
+    message = str(info.value)
+    assert f"{field}={bad!r}" in message and ("must be" in message or "range" in message)
+
+
+@pytest.mark.parametrize("pair", [("tau_L", "r_L"), ("tau_int", "r_int")])
+def test_time_and_rate_both_given(pair):
+    time_name, rate_name = pair
+    with pytest.raises(ValueError, match=rf"{time_name}.*{rate_name}|{rate_name}.*{time_name}"):
+        make_config("paper_abm", **{time_name: 2.0, rate_name: 0.5})
+
+
+def test_unknown_config_keyword_lists_valid_fields():
+    with pytest.raises(ValueError, match="tau_pp") as info:
+        make_config("paper_abm", tau_pp=3.0)
+    for field in ("N", "dt", "tau_p", "r_int", "tau_L", "initial_pl", "reward"):
+        assert repr(field) in str(info.value) or field in str(info.value)
+    with pytest.raises(ValueError, match="tau_pp"):
+        parallel_env(tau_pp=3.0)
+
+
+def test_unknown_preset_lists_valid_presets():
+    with pytest.raises(ValueError, match="nope") as info:
+        make_config("nope")
+    assert "meanfield" in str(info.value) and "paper_abm" in str(info.value)
+    with pytest.raises(ValueError, match="meanfield"):
+        parallel_env(preset="nope")
+
+
+def test_unknown_render_mode():
+    with pytest.raises(ValueError, match="render_mode"):
+        parallel_env(render_mode="human")
+
+
+def test_config_is_frozen():
+    cfg = make_config("paper_abm")
+    with pytest.raises(Exception):
+        cfg.N = 3  # type: ignore[misc]
+
+
+def test_replace_validates_too():
+    cfg = make_config("paper_abm")
+    with pytest.raises(ValueError, match=r"^dt\b"):
+        cfg.replace(dt=-1.0)
+    assert cfg.replace(N=5).N == 5 and math.isclose(cfg.replace(tau_L=2.0).r_L, 0.5)
