@@ -22,6 +22,7 @@ State codes (exported as :class:`AgentState`): 0 DR_NotLost, 1 DR_Lost, 2 PL_dag
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import IntEnum
 
@@ -150,14 +151,27 @@ class Simulator:
     host synchronisation. Both paths compute the same thing.
     """
 
-    def __init__(self, cfg: SwarmConfig, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        cfg: SwarmConfig,
+        device: torch.device | str = "cpu",
+        r_int: Sequence[float] | torch.Tensor | None = None,
+    ) -> None:
+        """``r_int``, if given, is one interaction rate per swarm (1/s), replacing
+        ``cfg.r_int``; the simulator then only runs batches of exactly that many swarms."""
         self.cfg = cfg
         self.device = torch.device(device)
+        self.r_int = None
+        if r_int is not None:
+            rates = torch.as_tensor(r_int, dtype=torch.float64).flatten()
+            for value in sorted(set(rates.tolist())):
+                cfg.replace(r_int=value)  # validates each rate as the config would
+            self.r_int = rates.to(self.device)
         dp0 = torch.tensor(cfg.dp0_per_agent, dtype=torch.float32, device=self.device)
         thr = torch.tensor(cfg.err_thresh, dtype=torch.float32, device=self.device)
         self.const = Constants(dp0=dp0, err_thresh=thr)
         self.loss_model = LOSS_MODELS[cfg.loss](cfg, self.const)
-        self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const)
+        self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const, self.r_int)
         self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
@@ -168,7 +182,8 @@ class Simulator:
         self._exponential_pd = cfg.pl_dagger == "exponential"
         self._skip_idle = self.device.type == "cpu"
         # int8 window counters hold any step with at most 127 events; denser schedules use int16
-        self._window_dtype = torch.int8 if cfg.r_int * cfg.dt <= 20 else torch.int16
+        max_rate = cfg.r_int if self.r_int is None else float(self.r_int.max())
+        self._window_dtype = torch.int8 if max_rate * cfg.dt <= 20 else torch.int16
         self._window_max = torch.iinfo(self._window_dtype).max
         self._neg_inv_dp0 = -1.0 / dp0
         self._progress_per_step = cfg.dt / cfg.tau_p
@@ -183,6 +198,8 @@ class Simulator:
         with zero error, empty interaction windows."""
         if not isinstance(B, int) or isinstance(B, bool) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
+        if self.r_int is not None and B != self.r_int.shape[0]:
+            raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
         N, W, dev = self.cfg.N, self._W, self.device
         zeros_f = torch.zeros((B, N), dtype=torch.float32, device=dev)
         return SwarmState(

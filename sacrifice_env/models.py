@@ -89,12 +89,18 @@ class PoissonLoss:
 
 
 class _WellMixed:
-    """Events join uniformly random pairs of distinct robots, several per step allowed."""
+    """Events join uniformly random pairs of distinct robots, several per step allowed.
 
-    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+    ``r_int`` may be one rate per swarm (a (B,) tensor) instead of the config's single
+    rate, so that a sweep over r_int runs as one batch."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
         self._N = cfg.N
         self._device = const.err_thresh.device
-        self._per_step = cfg.r_int * cfg.dt
+        if r_int is None:
+            self._per_step: float | torch.Tensor = cfg.r_int * cfg.dt
+        else:
+            self._per_step = r_int.to(torch.float64) * cfg.dt
         self._none: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
 
     def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
@@ -122,12 +128,14 @@ class PeriodicInteractions(_WellMixed):
 
     TABLE_STEPS = 1_000_000
 
-    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
-        super().__init__(cfg, const)
-        # event counts of every step of an episode, looked up instead of recomputed; very
-        # long episodes use the formula alone rather than hold a table of that size
-        steps = min(cfg.n_steps, self.TABLE_STEPS)
-        self._table = self._formula(torch.arange(steps, device=self._device))
+    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
+        super().__init__(cfg, const, r_int)
+        # with one rate, the event counts of every step of an episode are looked up instead
+        # of recomputed; very long episodes use the formula rather than hold such a table
+        self._table = None
+        if r_int is None:
+            steps = min(cfg.n_steps, self.TABLE_STEPS)
+            self._table = self._formula(torch.arange(steps, device=self._device))
 
     def _formula(self, t: torch.Tensor) -> torch.Tensor:
         # float64 and a small tolerance so that an event time on a step end counts once
@@ -137,9 +145,9 @@ class PeriodicInteractions(_WellMixed):
         return (upto - before).to(torch.int64)
 
     def _counts(self, state, generator):
-        # within the episode, a lookup; the formula covers steps past T
-        if bool((state.t < self._table.shape[0]).all()):
-            return self._table[state.t]
+        table = self._table
+        if table is not None and bool((state.t < table.shape[0]).all()):
+            return table[state.t]
         return self._formula(state.t)
 
 
@@ -148,7 +156,10 @@ class PoissonInteractions(_WellMixed):
 
     def _counts(self, state, generator):
         B = state.t.shape[0]
-        lam = torch.full((B,), self._per_step, dtype=torch.float32, device=self._device)
+        if isinstance(self._per_step, torch.Tensor):
+            lam = self._per_step.to(torch.float32)
+        else:
+            lam = torch.full((B,), self._per_step, dtype=torch.float32, device=self._device)
         return torch.poisson(lam, generator=generator).to(torch.int64)
 
 

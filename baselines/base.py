@@ -1,0 +1,78 @@
+"""The interface every baseline implements, and its use on the PettingZoo env.
+
+A policy sees exactly what a learned policy sees: the batched observation of
+:meth:`sacrifice_env.Simulator.observe`, ``(B, N, OBS_DIM)`` float32, columns in the order of
+:data:`sacrifice_env.OBS_FIELDS`. It never reads the simulator's state. What it needs beyond
+the observation (the step ``dt``, a random generator, an initial mode configuration) it gets
+from :meth:`Policy.reset` and :meth:`Policy.initial_pl`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from sacrifice_env import OBS_DIM, OBS_FIELDS, SwarmConfig
+
+# Observation columns the baselines read, by name, so that a reordering of OBS_FIELDS
+# cannot silently make a policy read the wrong quantity.
+LOST = OBS_FIELDS.index("lost")
+MODE_DR = OBS_FIELDS.index("mode_DR")
+MODE_PL_DAGGER = OBS_FIELDS.index("mode_PL_dagger")
+MODE_PL = OBS_FIELDS.index("mode_PL")
+RATE_ALL = OBS_FIELDS.index("rate_all")
+RATE_EFFECTIVE = OBS_FIELDS.index("rate_effective")
+TIME_FRACTION = OBS_FIELDS.index("time_fraction")
+
+
+class Policy:
+    """A decentralized mode-switching rule: ``act(observation) -> switch``."""
+
+    name: str = "policy"
+    """Short label used in tables and on the command line."""
+
+    def initial_pl(self, cfg: SwarmConfig) -> int | tuple[int, ...] | None:
+        """What this policy needs as ``cfg.initial_pl`` (None: keep the config's)."""
+        return None
+
+    def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
+        """Prepare for an episode of ``B`` swarms of ``cfg``.
+
+        A policy with randomness draws from ``generator`` only (never from torch's global
+        generator), so that the episode is reproducible from the seeds of the caller."""
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs`` (B, N, OBS_DIM) float32 -> (B, N) bool, True = switch mode."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+def check_obs(obs: torch.Tensor) -> None:
+    """Raise ValueError unless ``obs`` is a (B, N, OBS_DIM) tensor."""
+    if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] != OBS_DIM:
+        shape = tuple(obs.shape) if isinstance(obs, torch.Tensor) else type(obs).__name__
+        raise ValueError(f"obs is {shape}: must be a (B, N, {OBS_DIM}) tensor")
+
+
+def with_initial_pl(policy: Policy, cfg: SwarmConfig) -> SwarmConfig:
+    """``cfg`` with the initial mode configuration ``policy`` asks for (``cfg`` if none)."""
+    initial = policy.initial_pl(cfg)
+    return cfg if initial is None else cfg.replace(initial_pl=initial)
+
+
+def pettingzoo_actions(
+    policy: Policy, observations: Mapping[str, np.ndarray], agents: Sequence[str]
+) -> dict[str, int]:
+    """The actions of ``policy`` for the PettingZoo parallel env, as ``{agent: 0 or 1}``.
+
+    ``agents`` is ``env.agents`` (robot order); their observations are stacked into one
+    swarm, a (1, N, OBS_DIM) batch, as the batched core would give them."""
+    if not agents:  # after truncation: nobody left to act
+        return {}
+    batch = torch.from_numpy(np.stack([observations[a] for a in agents])).unsqueeze(0)
+    switch = policy.act(batch)[0].tolist()
+    return {a: int(s) for a, s in zip(agents, switch)}

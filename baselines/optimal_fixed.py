@@ -1,0 +1,29 @@
+"""Optimal fixed modes (paper section 4, eq. 3): the best number of permanent PLs."""
+
+from __future__ import annotations
+
+import torch
+
+from sacrifice_env import SwarmConfig, analytic
+
+from .base import Policy, check_obs
+
+
+class OptimalFixed(Policy):
+    """Fixed modes with N_PL from eq. (3), rounded to the better neighbouring integer by eq. (2).
+
+    Eq. (3) gives the continuous optimum
+    ``f* = r_L (N - 1) / (2 r_int) (-1 + sqrt(1 + 2 r_int / ((N - 1) r_L)))``; the policy takes
+    floor or ceil of ``N f*`` (at least 1, at most N - 1), whichever eq. (2) rates higher
+    (:func:`sacrifice_env.analytic.optimal_fixed_n_pl`). Eqs. (2)-(3) assume basic
+    collaboration and memoryless loss and interactions (the ``meanfield`` preset); under
+    other configs the count is still eq. (3)'s, but no longer necessarily the best."""
+
+    name = "optimal_fixed"
+
+    def initial_pl(self, cfg: SwarmConfig) -> int:
+        return int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int))
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        check_obs(obs)
+        return torch.zeros(obs.shape[:2], dtype=torch.bool, device=obs.device)

@@ -1,0 +1,418 @@
+"""The baseline policies: their rules on hand-built observations and on the batched core, on
+the PettingZoo env, their bad input, and (slow) their steady states against the mean field.
+
+The policies see only observations, so the rule tests build observation tensors by hand
+(columns by name from OBS_FIELDS) and the behavioural tests step the core with
+``policy.act(sim.observe(state))``, reading the robots' AgentState codes to judge them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import textwrap
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+import baselines
+from baselines import (
+    BASELINES,
+    AdaptiveSwitching,
+    FixedModes,
+    IndividualSwitching,
+    OptimalFixed,
+    Policy,
+    pettingzoo_actions,
+    with_initial_pl,
+)
+from sacrifice_env import OBS_DIM, OBS_FIELDS, AgentState, Simulator, make_config
+from sacrifice_env import analytic as an
+from sacrifice_env.evaluate import evaluate
+from sacrifice_env.sacrifice_v0 import parallel_env
+
+NOT_LOST, LOST, PL_DAGGER, PL = (int(s) for s in AgentState)
+COL = {name: i for i, name in enumerate(OBS_FIELDS)}
+R_L, TAU_P = 0.04, 100.0  # the meanfield preset's
+
+
+def hand_obs(codes, B: int = 1, rate_all: float = 0.0, rate_effective: float = 0.0):
+    """(B, N, OBS_DIM) observations of robots in the AgentStates ``codes`` (the same in every
+    swarm), with the given windowed rates; the other columns at plausible values."""
+    codes = torch.as_tensor(codes)
+    obs = torch.zeros((B, len(codes), OBS_DIM), dtype=torch.float32)
+    obs[..., COL["gamma"]] = torch.where(codes == LOST, 0.6, 0.1)
+    obs[..., COL["lost"]] = (codes == LOST).float()
+    obs[..., COL["mode_DR"]] = ((codes == NOT_LOST) | (codes == LOST)).float()
+    obs[..., COL["mode_PL_dagger"]] = (codes == PL_DAGGER).float()
+    obs[..., COL["mode_PL"]] = (codes == PL).float()
+    obs[..., COL["pl_dagger_progress"]] = torch.where(codes == PL_DAGGER, 0.5, 0.0)
+    obs[..., COL["rate_all"]] = rate_all
+    obs[..., COL["rate_effective"]] = rate_effective
+    obs[..., COL["time_fraction"]] = 0.5
+    return obs
+
+
+def ready(policy: Policy, cfg=None, B: int = 1, seed: int = 0) -> Policy:
+    policy.reset(cfg or make_config("meanfield"), B, torch.Generator().manual_seed(seed))
+    return policy
+
+
+def run_core(policy: Policy, cfg, B: int, seed: int = 0):
+    """Step B swarms through a whole episode under ``policy``; yields, per step, the codes
+    before, the actions and the codes after."""
+    cfg = with_initial_pl(policy, cfg)
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(seed)
+    policy.reset(cfg, B, torch.Generator().manual_seed(seed + 1))
+    code = sim.agent_state(state)
+    for _ in range(cfg.n_steps):
+        action = policy.act(sim.observe(state, code))
+        assert action.dtype == torch.bool and action.shape == (B, cfg.N)
+        after = sim.step(state, action, gen).code
+        yield code, action, after
+        code = after
+
+
+ALL_STATES = [NOT_LOST, LOST, PL_DAGGER, PL] * 10  # ten robots in each state
+
+
+# --- the registry ---------------------------------------------------------------------------
+def test_baselines_dict_names_each_class_by_its_name():
+    assert list(BASELINES) == ["fixed", "optimal_fixed", "individual", "adaptive"]
+    for key, cls in BASELINES.items():
+        assert issubclass(cls, Policy) and cls.name == key
+
+
+# --- fixed modes and optimal fixed ----------------------------------------------------------
+@pytest.mark.parametrize("preset", ["paper_abm", "meanfield"])
+@pytest.mark.parametrize("policy", [FixedModes(0), FixedModes(4), OptimalFixed()], ids=repr)
+def test_fixed_modes_never_change_the_pl_count(preset, policy):
+    cfg = make_config(preset, T=25.0)
+    n_pl = policy.initial_pl(cfg)
+    steps = 0
+    for before, action, after in run_core(policy, cfg, B=8):
+        assert not action.any()
+        for code in (before, after):
+            assert ((code == PL).sum(1) == n_pl).all()
+            assert (code[:, :n_pl] == PL).all()  # the same robots, 0 .. n_pl - 1
+            assert not (code == PL_DAGGER).any()
+        steps += 1
+    assert steps == cfg.n_steps
+
+
+@pytest.mark.parametrize("N", [2, 3, 10, 30, 100])
+@pytest.mark.parametrize("r_L", [0.04, 1 / 3.46])
+@pytest.mark.parametrize("r_int", [0.01, 0.3, 1.0, 3.0, 10.0, 1000.0])
+def test_optimal_fixed_takes_the_best_integer_of_eq2(N, r_L, r_int):
+    cfg = make_config("meanfield", N=N, r_L=r_L, r_int=r_int)
+    n_pl = OptimalFixed().initial_pl(cfg)
+    assert isinstance(n_pl, int) and 1 <= n_pl <= N - 1
+    candidates = np.arange(1, N)
+    brute = an.fixed_mode_productivity(N, candidates, r_L, r_int)
+    assert an.fixed_mode_productivity(N, n_pl, r_L, r_int) == pytest.approx(brute.max(), rel=1e-12)
+    # near eq. 3's continuous optimum, not just any integer with a close value
+    assert abs(n_pl - N * an.optimal_pl_fraction(N, r_L, r_int)) < 1 or n_pl in (1, N - 1)
+
+
+# --- individual switching -------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "preset, fields",
+    [("paper_abm", dict(T=15.0, initial_pl=3)), ("meanfield", dict(T=100.0, initial_pl=3))],
+)
+def test_individual_switching_never_stays_lost_or_pl(preset, fields):
+    cfg = make_config(preset, **fields)
+    seen = dict.fromkeys((LOST, PL, NOT_LOST), 0)
+    for before, action, after in run_core(IndividualSwitching(), cfg, B=8):
+        assert torch.equal(action, (before == LOST) | (before == PL))
+        was_lost, was_pl, was_ok = before == LOST, before == PL, before == NOT_LOST
+        # a lost DR is re-localizing one step later (or, with a one-step exponential
+        # PL_dagger, already a PL); a deterministic PL_dagger of tau_p lasts many steps
+        landed = (PL_DAGGER,) if cfg.pl_dagger == "deterministic" else (PL_DAGGER, PL)
+        assert torch.isin(after[was_lost], torch.tensor(landed)).all()
+        # a PL is a DR one step later (lost again at once only by a Poisson loss event)
+        back = (NOT_LOST,) if cfg.loss == "deterministic" else (NOT_LOST, LOST)
+        assert torch.isin(after[was_pl], torch.tensor(back)).all()
+        assert torch.isin(after[was_ok], torch.tensor([NOT_LOST, LOST])).all()
+        for code in seen:
+            seen[code] += int((before == code).sum())
+    assert all(n > 0 for n in seen.values()), seen  # every rule was exercised
+
+
+def test_individual_switching_rule_on_hand_built_observations():
+    action = IndividualSwitching().act(hand_obs(ALL_STATES, B=3, rate_all=5.0))
+    codes = torch.tensor(ALL_STATES).expand(3, -1)
+    assert torch.equal(action, (codes == LOST) | (codes == PL))
+
+
+# --- adaptive switching ---------------------------------------------------------------------
+def test_adaptive_with_a_huge_rate_never_switches():
+    cfg = make_config("meanfield")
+    policy = ready(AdaptiveSwitching(alpha=1.0), cfg)
+    p = -math.expm1(-1.0 / 1e9 * cfg.dt)
+    assert p < 1e-6
+    obs = hand_obs(ALL_STATES, B=1000, rate_all=1e9, rate_effective=1e9)
+    draws = 10 * obs.shape[0] * 20  # 10 calls x 1000 swarms x 20 lost or PL robots
+    assert draws * p < 1e-3  # so a single switch would be a failure
+    for _ in range(10):
+        assert not policy.act(obs).any()
+
+
+@pytest.mark.parametrize("rate", ["all", "effective"])
+def test_adaptive_with_zero_rate_always_switches(rate):
+    policy = ready(AdaptiveSwitching(alpha=0.01, rate=rate))
+    obs = hand_obs(ALL_STATES, B=500, rate_all=0.0, rate_effective=0.0)
+    codes = torch.tensor(ALL_STATES).expand(500, -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # r_hat = 0 without division warnings
+        for _ in range(5):
+            assert torch.equal(policy.act(obs), (codes == LOST) | (codes == PL))
+
+
+def test_adaptive_warmup_keeps_modes_until_the_window_fills_or_a_rate_is_seen():
+    cfg = make_config("meanfield")  # window 2 tau_p = 200 s of a 1000 s episode
+    codes = torch.tensor(ALL_STATES).expand(200, -1)
+    eligible = (codes == LOST) | (codes == PL)
+    early = hand_obs(ALL_STATES, B=200, rate_all=0.0)
+    early[..., COL["time_fraction"]] = 0.1  # t = 100 s < 200 s
+    assert not ready(AdaptiveSwitching(alpha=0.01), cfg).act(early).any()
+    # literal rule: no estimate reads as r_hat = 0, switch now
+    assert torch.equal(ready(AdaptiveSwitching(alpha=0.01, warmup=False), cfg).act(early), eligible)
+    filled = early.clone()
+    filled[..., COL["time_fraction"]] = 0.2  # t = 200 s: the window is full
+    assert torch.equal(ready(AdaptiveSwitching(alpha=0.01), cfg).act(filled), eligible)
+    seen = early.clone()
+    seen[..., COL["rate_all"]] = 1e-9  # one interaction seen: the rule applies, p ~ 1
+    assert torch.equal(ready(AdaptiveSwitching(alpha=1.0), cfg).act(seen), eligible)
+
+
+@pytest.mark.parametrize("warmup, kept", [(True, True), (False, False)])
+def test_adaptive_initial_pls_survive_the_first_step_only_with_warmup(warmup, kept):
+    # paper_abm at a high rate: with the warm-up, PLs that meet nobody in the first step
+    # keep their role; taken literally, r_hat = 0 at t = 0 sends every PL back to work
+    cfg = make_config("paper_abm", r_int=10.0, initial_pl=10)
+    sim = Simulator(cfg)
+    state = sim.init(16)
+    policy = ready(AdaptiveSwitching(alpha=1.0, warmup=warmup), cfg, B=16)
+    sim.step(state, policy.act(sim.observe(state)), torch.Generator().manual_seed(0))
+    n_pl = int((sim.agent_state(state) == PL).sum())
+    assert (n_pl == 16 * 10) if kept else (n_pl == 0)
+
+
+@pytest.mark.parametrize("rate", ["all", "effective"])
+@pytest.mark.parametrize("alpha, r_hat", [(1.0, 0.5), (0.01, 0.01)])
+def test_adaptive_switch_frequency_is_one_minus_exp(rate, alpha, r_hat):
+    cfg = make_config("meanfield")  # dt = 0.25 s
+    policy = ready(AdaptiveSwitching(alpha=alpha, rate=rate), cfg)
+    # the other column is 0, which would mean "always switch" if it were the one read
+    rates = dict(rate_all=r_hat, rate_effective=0.0)
+    if rate == "effective":
+        rates = dict(rate_all=0.0, rate_effective=r_hat)
+    obs = hand_obs(ALL_STATES, B=2000, **rates)
+    codes = torch.tensor(ALL_STATES).expand(2000, -1)
+    p = -math.expm1(-alpha / r_hat * cfg.dt)
+    assert 0.05 < p < 0.5  # a frequency the test can tell from 0, 1 and a wrong rate
+    action = policy.act(obs)
+    assert not action[(codes == NOT_LOST) | (codes == PL_DAGGER)].any()
+    for code in (LOST, PL):
+        switched = action[codes == code].double()
+        se = math.sqrt(p * (1 - p) / switched.numel())
+        assert abs(switched.mean().item() - p) < 5 * se, (code, switched.mean().item(), p)
+
+
+@pytest.mark.parametrize("rate", ["all", "effective"])
+def test_adaptive_reads_only_its_rate_column(rate):
+    policy = ready(AdaptiveSwitching(alpha=1.0, rate=rate))
+    codes = torch.tensor(ALL_STATES).expand(100, -1)
+    eligible = (codes == LOST) | (codes == PL)
+    mine_zero = hand_obs(ALL_STATES, B=100, **{f"rate_{rate}": 0.0,
+                                                 f"rate_{_other(rate)}": 1e9})
+    mine_huge = hand_obs(ALL_STATES, B=100, **{f"rate_{rate}": 1e9,
+                                                 f"rate_{_other(rate)}": 0.0})
+    assert torch.equal(policy.act(mine_zero), eligible)
+    assert not policy.act(mine_huge).any()
+
+
+def _other(rate):
+    return "effective" if rate == "all" else "all"
+
+
+def test_adaptive_randomness_comes_from_its_generator_only():
+    obs = hand_obs(ALL_STATES, B=50, rate_all=2.0, rate_effective=2.0)
+
+    def actions(seed, global_seed):
+        torch.manual_seed(global_seed)
+        policy = ready(AdaptiveSwitching(alpha=1.0), seed=seed)
+        torch.manual_seed(global_seed + 100)
+        return [policy.act(obs) for _ in range(5)]
+
+    a = actions(seed=7, global_seed=0)
+    assert all(torch.equal(x, y) for x, y in zip(a, actions(seed=7, global_seed=1)))
+    assert not all(torch.equal(x, y) for x, y in zip(a, actions(seed=8, global_seed=0)))
+    # without a generator it makes its own: torch's global generator is never drawn from
+    policy = AdaptiveSwitching(alpha=1.0)
+    before = torch.get_rng_state()
+    policy.reset(make_config("meanfield"), 50)
+    for _ in range(5):
+        policy.act(obs)
+    assert torch.equal(torch.get_rng_state(), before)
+
+
+def test_adaptive_before_reset_says_so():
+    with pytest.raises(RuntimeError, match="reset"):
+        AdaptiveSwitching(alpha=1.0).act(hand_obs(ALL_STATES))
+
+
+def test_adaptive_on_the_core_switches_only_lost_drs_and_pls():
+    cfg = make_config("paper_abm", T=10.0, tau_p=1.0, r_int=3.0)
+    switched = dict.fromkeys((LOST, PL), 0)
+    for before, action, _ in run_core(AdaptiveSwitching(alpha=1.0), cfg, B=8):
+        assert not action[(before == NOT_LOST) | (before == PL_DAGGER)].any()
+        for code in switched:
+            switched[code] += int(action[before == code].sum())
+    assert all(n > 0 for n in switched.values()), switched
+
+
+# --- on the PettingZoo env ------------------------------------------------------------------
+POLICIES = [
+    FixedModes(2),
+    OptimalFixed(),
+    IndividualSwitching(),
+    AdaptiveSwitching(alpha=1.0),
+    AdaptiveSwitching(alpha=1.0, rate="effective"),
+]
+ENV_FIELDS = dict(preset="paper_abm", N=6, T=15.0, tau_p=2.0, r_int=2.0)
+
+
+@pytest.mark.parametrize("policy", POLICIES, ids=repr)
+def test_every_baseline_runs_a_pettingzoo_episode(policy):
+    fields = dict(ENV_FIELDS)
+    preset = fields.pop("preset")
+    initial_pl = policy.initial_pl(make_config(preset, **fields))
+    if initial_pl is not None:
+        fields["initial_pl"] = initial_pl
+    env = parallel_env(preset=preset, **fields)
+    policy.reset(env.config, 1, torch.Generator().manual_seed(0))
+    obs, infos = env.reset(seed=0)
+    steps, masked, switches = 0, 0, 0
+    while env.agents:
+        actions = pettingzoo_actions(policy, obs, env.agents)
+        assert list(actions) == env.agents
+        for agent, a in actions.items():
+            assert type(a) is int and env.action_space(agent).contains(a)
+            if infos[agent]["action_mask"][1] == 0:
+                masked += 1
+                assert a == 0, f"{agent} asks to switch in PL_dagger at step {steps}"
+        switches += sum(actions.values())
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        if initial_pl is not None:
+            n_pl = sum(info["state"] == PL for info in infos.values())
+            assert n_pl == initial_pl
+        steps += 1
+    assert steps == env.config.n_steps
+    if initial_pl is None:
+        assert masked > 0 and switches > 0  # the mask check was exercised
+    else:
+        assert switches == 0
+
+
+def test_the_package_docstring_examples_run():
+    namespace: dict = {}
+    for block in re.findall(r"::\n\n((?:    .*\n|\n)+)", baselines.__doc__):
+        exec(textwrap.dedent(block), namespace)  # the second block goes on from the first
+    assert 0.0 < namespace["episode_return"] <= 1.0
+    assert namespace["code"].shape == (64, 30)
+
+
+# --- bad input ------------------------------------------------------------------------------
+@pytest.mark.parametrize("n_pl", [-1, 31, 1.5, True, None])
+def test_bad_n_pl(n_pl):
+    cfg = make_config("meanfield")  # N = 30
+    with pytest.raises(ValueError, match="n_pl"):
+        FixedModes(n_pl).initial_pl(cfg)
+
+
+def test_n_pl_may_be_every_robot():
+    assert FixedModes(30).initial_pl(make_config("meanfield")) == 30
+
+
+@pytest.mark.parametrize("alpha", [0, 0.0, -1, float("nan"), float("inf"), True, "1", None])
+def test_bad_alpha(alpha):
+    with pytest.raises(ValueError, match="alpha"):
+        AdaptiveSwitching(alpha=alpha)
+
+
+@pytest.mark.parametrize("rate", ["x", "All", None, 1])
+def test_bad_rate(rate):
+    with pytest.raises(ValueError, match="rate"):
+        AdaptiveSwitching(alpha=1.0, rate=rate)
+
+
+@pytest.mark.parametrize("shape", [(30, OBS_DIM), (1, 30, OBS_DIM - 1)])
+def test_bad_observation_shape(shape):
+    with pytest.raises(ValueError, match="obs"):
+        IndividualSwitching().act(torch.zeros(shape))
+
+
+# --- steady states against the mean field (slow) --------------------------------------------
+def fixed_in_steps(N, n_pl, r_int, dt):
+    """Eq. 2's chain in steps of dt: a DR is lost with p = 1 - exp(-r_L dt), then (same
+    step) meets one of the PLs with q = 1 - exp(-k n_pl dt); the stationary NL share."""
+    p = -math.expm1(-R_L * dt)
+    q = -math.expm1(-float(an.pair_rate(N, r_int)) * n_pl * dt)
+    return (N - n_pl) / N * q / (q + p * (1 - q))
+
+
+# The meanfield preset (N=30, r_L=0.04, dt=0.25 s), 400 swarms, T=1000 s; the steady state is
+# the time average over the second half, which starts 26-190 relaxation times
+# 1/(r_L + k N_PL) (19, 2.6, 15, 5.6 s at the four points) after t = 0. As in test_statistics,
+# eq. 2 is exact in continuous time for PLs that never switch, and the discretization bias is
+# +0.5 % (fixed_in_steps vs eq. 2, about r_L dt / 2) at all four points. Measured SE (seeds
+# 0-3): 0.48-0.51 %, 0.04 %, 0.33-0.36 %, 0.08-0.09 % of the value at the four points in
+# order, so 4 SE + bias = 2.5 %, 0.7 %, 1.9 %, 0.9 % < 3 % (measured errors: -0.3 % to +0.9 %,
+# +0.5 %, -0.2 % to +0.4 %, +0.4 % to +0.5 %). The step-exact value is also checked to 4 SE
+# (measured within 1.9 SE), which resolves errors of ~0.2 % at the two r_int=10 points.
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "policy, r_int",
+    [(FixedModes(5), 1.0), (FixedModes(15), 10.0), (OptimalFixed(), 1.0), (OptimalFixed(), 10.0)],
+    ids=["fixed5-r_int1", "fixed15-r_int10", "optimal-r_int1", "optimal-r_int10"],
+)
+def test_fixed_baselines_match_eq2(policy, r_int):
+    cfg = make_config("meanfield", r_int=r_int, T=1000.0)
+    n_pl = policy.initial_pl(cfg)
+    assert cfg.T / 2 > 10 / -an.fixed_mode_eigenvalue(cfg.N, n_pl, R_L, r_int)  # burn-in
+    theory = an.fixed_mode_productivity(cfg.N, n_pl, R_L, r_int)
+    steady = evaluate(policy, cfg, runs=400, seed=0).steady
+    sim, se = steady.mean(), steady.std(ddof=1) / math.sqrt(len(steady))
+    assert se < 0.006 * theory  # the budget above holds
+    assert sim == pytest.approx(theory, rel=0.03), (sim, se, theory)
+    assert abs(sim - fixed_in_steps(cfg.N, n_pl, r_int, cfg.dt)) < 4 * se
+
+
+# Individual switching (no PL ever corrects anyone) is eq. 6 exactly in continuous time. In
+# steps of dt the policy sees a loss at the end of its step and switches in the next, a PL
+# switches back one step after it appears, and PL_dagger lasts m = ceil(X / dt) steps; a cycle
+# is G + m steps with G ~ Geometric(p), p = 1 - exp(-r_L dt), so the step-exact value is
+# (E[G] - 1) / (E[G] + E[m]) = 0.1986 against eq. 6's 0.2: -0.7 %. Measured SE (400 swarms,
+# T=1500 s, seeds 0-3): 0.39-0.42 %, so 4 SE + bias = 2.4 % < 3 % (measured errors: -1.2 % to
+# +0.1 %); the step-exact value is checked to 4 SE (measured within 1.9 SE).
+@pytest.mark.slow
+def test_individual_switching_matches_eq6():
+    cfg = make_config("meanfield", T=1500.0)
+    theory = an.individual_switching_productivity(R_L, TAU_P)
+    steady = evaluate(IndividualSwitching(), cfg, runs=400, seed=0).steady
+    sim, se = steady.mean(), steady.std(ddof=1) / math.sqrt(len(steady))
+    assert se < 0.005 * theory
+    assert sim == pytest.approx(theory, rel=0.03), (sim, se, theory)
+    e_g = 1 / -math.expm1(-R_L * cfg.dt)
+    e_m = 1 / -math.expm1(-cfg.dt / TAU_P)
+    assert abs(sim - (e_g - 1) / (e_g + e_m)) < 4 * se
+
+
+def test_adaptive_warmup_must_be_a_bool():
+    with pytest.raises(ValueError, match="warmup"):
+        AdaptiveSwitching(alpha=1.0, warmup="yes")
