@@ -333,24 +333,30 @@ class Simulator:
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
         """Apply the step's events; returns the (B, 2, N) counts (all, effective)."""
         B, N = s.batch_size, self.cfg.N
-        a, b, valid = draws.ev_a, draws.ev_b, draws.ev_valid
-        ends = torch.cat([a, b], dim=1)
-        mode_ends = s.mode.gather(1, ends)
-        mode_a, mode_b = mode_ends.chunk(2, dim=1)
-        other_pl = torch.cat([mode_b, mode_a], dim=1) == PL
+        # only the events that happen, on flat (swarm * N + robot) indices: in a sweep over
+        # r_int most padded slots of the slow swarms are empty
+        M = draws.ev_valid.shape[1]
+        slot = draws.ev_valid.view(-1).nonzero().squeeze(1)
+        swarm = torch.div(slot, M, rounding_mode="floor") * N
+        a = draws.ev_a.reshape(-1).index_select(0, slot) + swarm
+        b = draws.ev_b.reshape(-1).index_select(0, slot) + swarm
+        # each event seen from both of its robots: "end" and "partner"
+        ends = torch.cat([a, b])
+        partner = torch.cat([b, a])
+        mode = s.mode.view(-1)
+        mode_end, mode_partner = mode.index_select(0, ends), mode.index_select(0, partner)
         if self._smart:
             eligible = dr
         else:
             eligible = dr & (s.err > self.const.err_thresh)
-        valid2 = torch.cat([valid, valid], dim=1)
-        fix = valid2 & other_pl & eligible.gather(1, ends)
-        dr_a, dr_b = mode_a == DR, mode_b == DR
-        effective = valid & ((dr_a & ~dr_b) | (dr_b & ~dr_a))
+        fix = (mode_partner == PL) & eligible.view(-1).index_select(0, ends)
+        # effective: a DR with a PL or PL_dagger, i.e. exactly one of the two is a DR
+        effective = (mode_end == DR) ^ (mode_partner == DR)
 
-        counts = torch.zeros((B, 3, N), dtype=torch.int32, device=self.device)
-        counts[:, 0].scatter_add_(1, ends, valid2.to(torch.int32))
-        counts[:, 1].scatter_add_(1, ends, torch.cat([effective, effective], dim=1).to(torch.int32))
-        counts[:, 2].scatter_add_(1, ends, fix.to(torch.int32))
+        values = torch.stack([torch.ones_like(fix), effective, fix]).to(torch.int32)
+        counts = torch.zeros((3, B * N), dtype=torch.int32, device=self.device)
+        counts.index_add_(1, ends, values)
+        counts = counts.view(3, B, N).transpose(0, 1)
         corrected = counts[:, 2] > 0
         s.err.masked_fill_(corrected, 0.0)
         s.age.masked_fill_(corrected, 0)
@@ -384,7 +390,7 @@ class Simulator:
         time_frac = (state.t.to(torch.float32) / self._n_steps).view(B, 1, 1).expand(B, N, 1)
         parts = (
             self.gamma(state).unsqueeze(2),
-            self._code_features[code],
+            self._code_features.index_select(0, code.view(-1)).view(B, N, 4),
             progress.unsqueeze(2),
             self.rates(state).transpose(1, 2),
             time_frac,

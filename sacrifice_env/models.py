@@ -102,6 +102,11 @@ class _WellMixed:
         else:
             self._per_step = r_int.to(torch.float64) * cfg.dt
         self._none: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        # every ordered pair of distinct robots, so that one draw picks a pair
+        first, second = torch.meshgrid(torch.arange(cfg.N), torch.arange(cfg.N), indexing="ij")
+        distinct = first != second
+        self._pair_a = first[distinct].to(self._device)
+        self._pair_b = second[distinct].to(self._device)
 
     def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
         raise NotImplementedError
@@ -115,10 +120,14 @@ class _WellMixed:
                 empty = torch.zeros((B, 0), dtype=torch.int64, device=self._device)
                 self._none[B] = (empty, empty, empty.to(torch.bool))
             return self._none[B]
-        a = torch.randint(self._N, (B, M), generator=generator, device=self._device)
-        b = torch.randint(self._N - 1, (B, M), generator=generator, device=self._device)
-        b += b >= a  # uniform over the N - 1 robots other than a
         valid = torch.arange(M, device=self._device) < counts.unsqueeze(1)
+        # draw pairs for the events that happen only; empty slots hold pair 0, masked out
+        slot = valid.view(-1).nonzero().squeeze(1)
+        pair = torch.zeros(B * M, dtype=torch.int64, device=self._device)
+        pair.index_copy_(0, slot, torch.randint(self._pair_a.shape[0], slot.shape,
+                                                generator=generator, device=self._device))
+        a = self._pair_a.index_select(0, pair.view(-1)).view(B, M)
+        b = self._pair_b.index_select(0, pair.view(-1)).view(B, M)
         return a, b, valid
 
 
