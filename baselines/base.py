@@ -33,6 +33,11 @@ class Policy:
     name: str = "policy"
     """Short label used in tables and on the command line."""
 
+    reads_observation: bool = True
+    """False for a policy whose actions never depend on the observation's values (fixed
+    modes): the evaluation harness then hands it an unfilled tensor of the right shape
+    instead of building the observation every step."""
+
     def initial_pl(self, cfg: SwarmConfig) -> int | tuple[int, ...] | None:
         """What this policy needs as ``cfg.initial_pl`` (None: keep the config's)."""
         return None

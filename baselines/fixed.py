@@ -19,6 +19,7 @@ class FixedModes(Policy):
     (:func:`sacrifice_env.analytic.fixed_mode_productivity`)."""
 
     name = "fixed"
+    reads_observation = False
 
     def __init__(self, n_pl: int) -> None:
         if not isinstance(n_pl, Integral) or isinstance(n_pl, bool) or n_pl < 0:

@@ -20,6 +20,7 @@ class OptimalFixed(Policy):
     other configs the count is still eq. (3)'s, but no longer necessarily the best."""
 
     name = "optimal_fixed"
+    reads_observation = False
 
     def initial_pl(self, cfg: SwarmConfig) -> int:
         return int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int))
