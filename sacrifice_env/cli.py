@@ -1,204 +1,268 @@
-"""The ``sacrifice`` command line.
+"""The ``sacrifice`` command line: ``analytic``, ``evaluate``, ``sweep``, ``compare``,
+``reproduce``. Every subcommand has ``--help``; ``--json`` prints machine-readable output.
 
-    sacrifice demo [--runs 32] [--seed 0] [--r-int 10] [--out results/demo_paper_abm.csv]
-
-``demo`` simulates the ``paper_abm`` preset (paper section 5) in one batch of swarms under
-three strategies and prints the simulated productivity next to the mean-field prediction:
-fixed modes at the best integer N_PL of eq. (3) with basic collaboration (eq. 2), the same
-with smart collaboration (no closed form; eq. 2 is its basic-collaboration reference), and
-individual mode-switching (eq. 6). It writes the table as CSV, atomically.
+Config overrides are given as ``--set FIELD=VALUE`` (repeatable), e.g.
+``--set r_int=3 --set collaboration=basic``; values are Python literals or plain strings.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
+import ast
 import json
 import math
-import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
-import torch
-from tqdm import tqdm
 
 from . import analytic
-from .config import make_config
-from .core import AgentState, Simulator
+from .config import PRESETS, make_config
+from .outputs import commit, csv_text, write_atomic
 
-OBS_LOST, OBS_MODE_PL = 1, 4
+POLICIES = ("fixed", "optimal_fixed", "individual", "adaptive")
 
 
-def _positive_int(name: str):
-    def parse(text: str) -> int:
+# --- argument types ---------------------------------------------------------------------------
+def _number(name: str, cast, low: float, strict: bool):
+    """An argparse type: ``cast`` of the text, finite, above ``low`` (or at it if not strict)."""
+    bound = f"> {low:g}" if strict else f">= {low:g}"
+
+    def parse(text: str):
         try:
-            value = int(text)
+            value = cast(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an int >= 1, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be an int >= 1, got {value}")
+            raise argparse.ArgumentTypeError(f"{name} must be {cast.__name__} {bound}, got {text!r}") from None
+        if not math.isfinite(value) or value < low or (strict and value == low):
+            raise argparse.ArgumentTypeError(f"{name} must be {cast.__name__} {bound}, got {value}")
         return value
+
     return parse
 
 
-def _positive_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a float > 0, got {text!r}") from None
-        if not math.isfinite(value) or value <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a finite float > 0, got {value}")
-        return value
-    return parse
-
-
-def _seed(text: str) -> int:
+def _override(text: str) -> tuple[str, object]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set takes FIELD=VALUE, got {text!r}")
+    field, raw = text.split("=", 1)
     try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an int >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be an int >= 0, got {value}")
-    return value
+        value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        value = raw
+    return field.strip(), value
 
 
-def simulate(cfg, policy: str, runs: int, seed: int, progress: bool = True) -> dict[str, np.ndarray]:
-    """Run ``runs`` swarms of ``cfg`` in one batch under ``policy`` ("fixed" or
-    "individual"); returns per-run productivity over the episode and over its second half."""
-    sim = Simulator(cfg)
-    gen = torch.Generator().manual_seed(seed)
-    state = sim.init(runs)
-    half = cfg.n_steps // 2
-    late = torch.zeros(runs, dtype=torch.float64)
-    steps = tqdm(range(cfg.n_steps), desc=f"{policy:>10s}", unit="step", leave=False,
-                 disable=not progress)
-    with torch.inference_mode():
-        for k in steps:
-            if policy == "fixed":
-                switch = torch.zeros((runs, cfg.N), dtype=torch.bool)
-            else:
-                obs = sim.observe(state)
-                switch = (obs[..., OBS_LOST] > 0) | (obs[..., OBS_MODE_PL] > 0)
-            sim.step(state, switch, gen)
-            if k >= half:
-                code = sim.agent_state(state)
-                late += (code == AgentState.DR_NotLost).to(torch.float64).mean(dim=1)
-        episode = sim.productivity(state).mean(dim=1)
-    return {"episode": episode.numpy(), "steady": (late / (cfg.n_steps - half)).numpy()}
-
-
-def _ci95(x: np.ndarray) -> float:
-    return 1.96 * float(np.std(x, ddof=1)) / math.sqrt(len(x)) if len(x) > 1 else math.nan
-
-
-def _commit() -> str:
+def _config(args):
+    """The config of --preset and --set, with config errors reported as usage errors."""
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, cwd=Path(__file__).parent, timeout=5)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return make_config(args.preset, **dict(args.set))
+    except ValueError as err:
+        args.parser.error(str(err))
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename, so an interrupted
-    run leaves the previous file whole."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _policy(args, cfg):
+    from baselines import BASELINES
+
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        if args.policy == "fixed":
+            if args.n_pl is None:
+                args.parser.error("--policy fixed needs --n-pl")
+            return BASELINES["fixed"](args.n_pl)
+        if args.policy == "adaptive":
+            return BASELINES["adaptive"](alpha=args.alpha, rate=args.rate)
+        return BASELINES[args.policy]()
+    except ValueError as err:
+        args.parser.error(str(err))
 
 
-def demo(args: argparse.Namespace) -> int:
-    base = make_config("paper_abm", r_int=args.r_int)
-    n_pl = int(analytic.optimal_fixed_n_pl(base.N, base.r_L, base.r_int))
-    eq2 = float(analytic.fixed_mode_productivity(base.N, n_pl, base.r_L, base.r_int))
-    eq6 = float(analytic.individual_switching_productivity(base.r_L, base.tau_p))
+def _add_config_args(p, default_preset):
+    p.add_argument("--preset", default=default_preset, choices=sorted(PRESETS),
+                   help=f"named configuration (default {default_preset})")
+    p.add_argument("--set", type=_override, action="append", default=[], metavar="FIELD=VALUE",
+                   help="override one config field (repeatable)")
+    p.add_argument("--runs", type=_number("--runs", int, 1, False), default=64,
+                   help="swarms simulated, in one batch (default 64)")
+    p.add_argument("--seed", type=_number("--seed", int, 0, False), default=0,
+                   help="random seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _add_policy_args(p):
+    p.add_argument("--policy", choices=POLICIES, default="adaptive", help="baseline policy")
+    p.add_argument("--n-pl", type=_number("--n-pl", int, 0, False),
+                   help="number of PLs for --policy fixed")
+    p.add_argument("--alpha", type=_number("--alpha", float, 0.0, True), default=1.0,
+                   help="adaptive rule's alpha: r_MS = alpha / r_hat (default 1)")
+    p.add_argument("--rate", choices=("all", "effective"), default="all",
+                   help="adaptive rule's windowed rate: all or effective interactions")
+
+
+# --- subcommands ------------------------------------------------------------------------------
+def cmd_analytic(args) -> int:
+    r_int = np.geomspace(args.r_int_min, args.r_int_max, args.points)
+    N, r_L, tau_p, alpha = args.N, args.r_L, args.tau_p, args.alpha
+    opt = analytic.analytic_optimum(N, r_L, r_int, tau_p)
     rows = []
-    cases = [
-        ("fixed N_PL=%d, basic" % n_pl, base.replace(initial_pl=n_pl, collaboration="basic"),
-         "fixed", eq2, "eq. 2"),
-        ("fixed N_PL=%d, smart" % n_pl, base.replace(initial_pl=n_pl, collaboration="smart"),
-         "fixed", eq2, "eq. 2 (basic)"),
-        ("individual switching", base.replace(initial_pl=0), "individual", eq6, "eq. 6"),
-    ]
-    for label, cfg, policy, prediction, source in tqdm(cases, desc="strategies", unit="case",
-                                                        disable=args.json):
-        res = simulate(cfg, policy, args.runs, args.seed, progress=not args.json)
+    for i, r in enumerate(r_int):
+        n_int = int(analytic.optimal_fixed_n_pl(N, r_L, r))
         rows.append({
-            "strategy": label,
-            "sim_steady_mean": float(res["steady"].mean()),
-            "sim_steady_ci95": _ci95(res["steady"]),
-            "sim_episode_mean": float(res["episode"].mean()),
-            "sim_episode_ci95": _ci95(res["episode"]),
-            "analytic": prediction,
-            "analytic_source": source,
-            "ratio_steady_to_analytic": float(res["steady"].mean()) / prediction,
+            "r_int": float(r),
+            "optimal_pl_fraction": float(analytic.optimal_pl_fraction(N, r_L, r)),
+            "optimal_fixed_continuous": float(opt.by_strategy["fixed"][i]),
+            "optimal_fixed_n_pl": n_int,
+            "optimal_fixed_integer": float(opt.by_strategy["fixed_integer"][i]),
+            "individual": float(analytic.individual_switching_productivity(r_L, tau_p)),
+            "adaptive": float(analytic.adaptive_productivity(N, r_L, r, tau_p, alpha)),
+            "optimum": float(opt.productivity[i]),
+            "optimum_strategy": str(opt.strategy[i]),
         })
-
-    provenance = (f"# sacrifice demo --runs {args.runs} --seed {args.seed} --r-int {args.r_int}; "
-                  f"preset paper_abm (N={base.N}, tau_L={base.tau_L:.2f} s, tau_p={base.tau_p:g} s, "
-                  f"T={base.T:g} s, dt={base.dt:g} s); commit {_commit()}\n")
-    buf = io.StringIO()
-    buf.write(provenance)
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(rows)
-    if args.out is not None:
-        write_atomic(Path(args.out), buf.getvalue())
-
+    if args.out:
+        prov = (f"sacrifice analytic --N {N} --r-L {r_L} --tau-p {tau_p} --alpha {alpha} "
+                f"--r-int-min {args.r_int_min} --r-int-max {args.r_int_max} --points {args.points}; "
+                f"commit {commit()}")
+        write_atomic(args.out, csv_text(rows, prov))
     if args.json:
-        print(json.dumps({"config": {"preset": "paper_abm", "r_int": args.r_int,
-                                     "runs": args.runs, "seed": args.seed}, "rows": rows}, indent=2))
+        print(json.dumps(rows, indent=1))
         return 0
-    print(f"paper_abm: N={base.N}, r_int={base.r_int:g}/s, tau_L={base.tau_L:.2f} s, "
-          f"tau_p={base.tau_p:g} s, T={base.T:g} s; {args.runs} runs, seed {args.seed}")
-    print("productivity <Pi/N>: simulated (steady state = second half; whole episode) "
-          "vs mean-field")
-    print(f"{'strategy':<24s} {'steady state':>16s} {'episode':>16s} {'analytic':>9s}  "
-          f"{'sim/analytic':>12s}  source")
+    print(f"mean-field model: N={N}, r_L={r_L}/s, tau_p={tau_p} s, adaptive alpha={alpha}")
+    print(f"{'r_int':>10s} {'f*':>7s} {'fixed*':>8s} {'N_PL':>5s} {'indiv':>7s} {'adaptive':>9s} "
+          f"{'optimum':>8s}  strategy")
     for r in rows:
-        print(f"{r['strategy']:<24s} {r['sim_steady_mean']:8.4f} ± {r['sim_steady_ci95']:.4f} "
-              f"{r['sim_episode_mean']:8.4f} ± {r['sim_episode_ci95']:.4f} {r['analytic']:9.4f}  "
-              f"{r['ratio_steady_to_analytic']:12.3f}  {r['analytic_source']}")
-    print("± is a 95% confidence interval over runs. The simulation's loss is deterministic "
-          "(lost tau_L after a correction) where eqs. 2 and 6 assume a memoryless rate 1/tau_L;\n"
-          "individual switching is then periodic (tau_L + tau_p + 2 dt), so its half-episode "
-          "average depends on the phase and its whole-episode one is the fairer figure.")
-    if args.out is not None:
-        print(f"wrote {args.out}")
+        print(f"{r['r_int']:10.4g} {r['optimal_pl_fraction']:7.4f} {r['optimal_fixed_integer']:8.4f} "
+              f"{r['optimal_fixed_n_pl']:5d} {r['individual']:7.4f} {r['adaptive']:9.4f} "
+              f"{r['optimum']:8.4f}  {r['optimum_strategy']}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluate import evaluate, predict
+
+    cfg = _config(args)
+    policy = _policy(args, cfg)
+    res = evaluate(policy, cfg, args.runs, args.seed, progress=not args.json)
+    out = res.as_dict()
+    try:
+        out["mean_field"] = predict(policy, res.config)
+    except ValueError:
+        out["mean_field"] = None
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"{policy.name} on {args.preset} {dict(args.set)}: {res.runs} runs, seed {args.seed}")
+    s, e = res.steady_summary, res.episode_summary
+    print(f"  <Pi/N> steady state {s.mean:.4f} ± {s.ci95:.4f} (95% CI), whole episode "
+          f"{e.mean:.4f} ± {e.ci95:.4f}")
+    if out["mean_field"] is not None:
+        print(f"  mean-field steady state {out['mean_field']:.4f}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import parse_values, run_sweep
+
+    cfg = _config(args)
+    policy = _policy(args, cfg)
+    try:
+        xs = parse_values(args.x, args.x_values)
+        ys = parse_values(args.y, args.y_values)
+    except ValueError as err:
+        args.parser.error(str(err))
+    try:
+        rows = run_sweep(policy, cfg, args.x, xs, args.y, ys, args.runs, args.seed,
+                         progress=not args.json)
+    except (ValueError, MemoryError) as err:
+        args.parser.error(str(err))
+    if args.out:
+        prov = (f"sacrifice sweep --preset {args.preset} {' '.join('--set %s=%r' % kv for kv in args.set)} "
+                f"--policy {policy.name} --x {args.x} --x-values {args.x_values} --y {args.y} "
+                f"--y-values {args.y_values} --runs {args.runs} --seed {args.seed}; commit {commit()}")
+        write_atomic(args.out, csv_text(rows, prov))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    print(f"{args.x:>12s} {args.y:>12s} {'steady':>8s} {'episode':>8s}")
+    for r in rows:
+        print(f"{r[args.x]!s:>12.6s} {r[args.y]!s:>12.6s} {r['steady_mean']:8.4f} {r['episode_mean']:8.4f}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, print_table, write_outputs
+
+    cfg = _config(args)
+    rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=not args.json)
+    if args.out_dir:
+        write_outputs(rows, cfg, args, Path(args.out_dir))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        print_table(rows, cfg, args)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    reproduce(Path(args.out_dir), quick=args.quick)
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sacrifice", description="sacrifice_env command line")
+    parser = argparse.ArgumentParser(prog="sacrifice", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("demo", help="simulate paper_abm and compare with the mean-field model",
-                       description=__doc__.split("\n\n")[2])
-    p.add_argument("--runs", type=_positive_int("--runs"), default=32,
-                   help="swarms simulated per strategy, in one batch (default 32)")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
-    p.add_argument("--r-int", type=_positive_float("--r-int"), default=10.0,
-                   help="swarm-wide interaction rate r_int in 1/s (default 10)")
-    p.add_argument("--out", default="results/demo_paper_abm.csv",
-                   help="CSV to write (default results/demo_paper_abm.csv)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    p.set_defaults(func=demo)
+
+    p = sub.add_parser("analytic", help="mean-field curves over r_int (paper eqs. 2-8)")
+    p.add_argument("--N", type=_number("--N", int, 2, False), default=30, help="robots (default 30)")
+    p.add_argument("--r-L", type=_number("--r-L", float, 0.0, True), default=0.04,
+                   help="loss rate r_L, 1/s (default 0.04)")
+    p.add_argument("--tau-p", type=_number("--tau-p", float, 0.0, True), default=100.0,
+                   help="re-localization penalty tau_p, s (default 100)")
+    p.add_argument("--alpha", type=_number("--alpha", float, 0.0, True), default=0.01,
+                   help="adaptive switching r_MS = alpha / r_int (default 0.01)")
+    p.add_argument("--r-int-min", type=_number("--r-int-min", float, 0.0, True), default=1e-3)
+    p.add_argument("--r-int-max", type=_number("--r-int-max", float, 0.0, True), default=1e3)
+    p.add_argument("--points", type=_number("--points", int, 2, False), default=25)
+    p.add_argument("--out", help="CSV to write")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_analytic)
+
+    p = sub.add_parser("evaluate", help="simulate a baseline on a preset with overrides")
+    _add_config_args(p, "paper_abm")
+    _add_policy_args(p)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("sweep", help="grid over two config fields (r_int x initial_pl vectorized)")
+    _add_config_args(p, "paper_abm")
+    _add_policy_args(p)
+    p.set_defaults(runs=1)
+    p.add_argument("--x", default="r_int", help="first field (default r_int)")
+    p.add_argument("--x-values", default="0.3:3000:30:log",
+                   help="values: a,b,c or START:STOP:COUNT[:log] (default 0.3:3000:30:log)")
+    p.add_argument("--y", default="initial_pl", help="second field (default initial_pl)")
+    p.add_argument("--y-values", default="0:29:30", help="values, as --x-values (default 0:29:30)")
+    p.add_argument("--out", help="CSV to write")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("compare", help="analytic optimum vs the baselines, analytic and simulated")
+    _add_config_args(p, "meanfield")
+    p.add_argument("--alpha", type=_number("--alpha", float, 0.0, True), default=0.01,
+                   help="adaptive rule's alpha (default 0.01, the paper's Fig. 4)")
+    p.add_argument("--out-dir", default="results", help="where to write the CSV and PNG (default results)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("reproduce", help="rebuild every well-mixed table and figure in results/")
+    p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
+    p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
+    p.set_defaults(func=cmd_reproduce)
+
+    for action in sub.choices.values():
+        action.set_defaults(parser=action)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
+        args.parser.error("--r-int-min must be below --r-int-max")
     return args.func(args)
 
 

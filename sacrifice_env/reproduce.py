@@ -1,0 +1,358 @@
+"""``sacrifice reproduce``: rebuild every well-mixed table and figure in ``results/``.
+
+- Fig. 4a/4b, from the mean-field model at the paper's parameters (N=30, r_L=0.04/s,
+  tau_p=100 s, alpha=0.01): ``fig4_analytic.csv``, ``fig4a.png``, ``fig4b.png``.
+- Fig. 5a/5b/5c, the ``paper_abm`` preset over a 30 x 30 grid of r_int x N_PL/N, one
+  run per cell (900 runs per figure, one batch each): fixed modes with basic and with
+  smart collaboration, and collaborative switching with the adaptive rule (alpha=1) from
+  each initial configuration: ``fig5_sim.csv``, ``fig5a.png``, ``fig5b.png``, ``fig5c.png``.
+- The default comparison (``sacrifice compare``): ``compare_meanfield_rint1.{csv,png}``.
+- ``README.md``: what each figure shows and the paper-vs-project table, with numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import analytic
+from .config import make_config
+from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
+from .sweep import run_sweep
+
+FIG4 = dict(N=30, r_L=0.04, tau_p=100.0, alpha=0.01)
+FIG4_N_PL = (1, 2, 5, 10, 15, 20, 25)
+FIG5_R_INT = np.geomspace(10**-0.5, 10**3.5, 30)
+FIG5_N_PL = list(range(30))
+FIG5_ALPHA = 1.0
+FIG5_SEED = 0
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# --- Fig. 4 --------------------------------------------------------------------------------
+def fig4(out: Path) -> list[dict]:
+    N, r_L, tau_p, alpha = FIG4["N"], FIG4["r_L"], FIG4["tau_p"], FIG4["alpha"]
+    r_int = np.geomspace(1e-3, 1e3, 121)
+    opt = analytic.analytic_optimum(N, r_L, r_int, tau_p)
+    rows = []
+    for i, r in enumerate(r_int):
+        row = {"r_int": float(r)}
+        for n in FIG4_N_PL:
+            row[f"fixed_n_pl_{n}"] = float(analytic.fixed_mode_productivity(N, n, r_L, r))
+        row.update({
+            "optimal_pl_fraction": float(analytic.optimal_pl_fraction(N, r_L, r)),
+            "optimal_fixed": float(opt.by_strategy["fixed"][i]),
+            "optimal_fixed_integer": float(opt.by_strategy["fixed_integer"][i]),
+            "individual": float(analytic.individual_switching_productivity(r_L, tau_p)),
+            "adaptive": float(analytic.adaptive_productivity(N, r_L, r, tau_p, alpha)),
+            "optimum": float(opt.productivity[i]),
+            "optimum_strategy": str(opt.strategy[i]),
+        })
+        rows.append(row)
+    prov = (f"sacrifice reproduce (Fig. 4): analytic.py at N={N} r_L={r_L} tau_p={tau_p} "
+            f"alpha={alpha}, 121 r_int from 1e-3 to 1e3; commit {commit()}")
+    write_atomic(out / "fig4_analytic.csv", csv_text(rows, prov))
+    plot_fig4(out)
+    return rows
+
+
+def plot_fig4(out: Path) -> None:
+    plt = _plt()
+    rows = read_csv(out / "fig4_analytic.csv")
+    r = np.array([float(x["r_int"]) for x in rows])
+    col = lambda name: np.array([float(x[name]) for x in rows])  # noqa: E731
+    fig, ax = plt.subplots(figsize=(6, 4))
+    cmap = plt.get_cmap("viridis")
+    for k, n in enumerate(FIG4_N_PL):
+        ax.plot(r, col(f"fixed_n_pl_{n}"), color=cmap(k / (len(FIG4_N_PL) - 1)),
+                label=f"$N_{{PL}}$={n}")
+    ax.plot(r, col("optimal_fixed"), "k-", lw=2, label="optimal $N_{PL}$ (eq. 3)")
+    ax.set_xscale("log")
+    ax.set_xlabel("swarm interaction rate $r_{int}$ (1/s)")
+    ax.set_ylabel("productivity ⟨Π/N⟩")
+    ax.set_title("Fig. 4a: fixed modes, eq. 2 (N=30, $r_L$=0.04/s)", fontsize=10)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_ylim(0, 1)
+    save_figure(fig, out / "fig4a.png")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(r, col("optimal_fixed"), "k-", lw=2, label="optimal fixed (eq. 2 at eq. 3)")
+    ax.plot(r, col("individual"), "k:", lw=2, label="individual switching (eq. 6)")
+    ax.plot(r, col("adaptive"), "r-", lw=2, label="adaptive, $r_{MS}$=0.01/$r_{int}$ (eq. 7)")
+    ax.plot(r, col("optimum"), "--", color="#2a7ab9", lw=1.5, label="analytic optimum")
+    ax.set_xscale("log")
+    ax.set_xlabel("swarm interaction rate $r_{int}$ (1/s)")
+    ax.set_ylabel("productivity ⟨Π/N⟩")
+    ax.set_title("Fig. 4b: mode switching (N=30, $r_L$=0.04/s, $τ_p$=100 s)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.set_ylim(0, 1)
+    save_figure(fig, out / "fig4b.png")
+    plt.close(fig)
+
+
+# --- Fig. 5 --------------------------------------------------------------------------------
+FIG5_CASES = (("5a", "fixed", "basic"), ("5b", "fixed", "smart"), ("5c", "adaptive", "smart"))
+
+
+def _fig5_case(fig: str, policy_name: str, collaboration: str, quick: bool) -> tuple[list, float]:
+    """One Fig. 5 panel: a 30 x 30 sweep as one batch (run in a worker process)."""
+    import torch
+
+    from baselines import AdaptiveSwitching, FixedModes
+
+    # one core per panel: at 900 swarms most ops are below torch's threading grain anyway
+    torch.set_num_threads(1)
+    policy = FixedModes(0) if policy_name == "fixed" else AdaptiveSwitching(alpha=FIG5_ALPHA,
+                                                                             rate="all")
+    r_ints = FIG5_R_INT[::5] if quick else FIG5_R_INT
+    n_pls = FIG5_N_PL[::5] if quick else FIG5_N_PL
+    cfg = make_config("paper_abm", collaboration=collaboration)
+    start = time.perf_counter()
+    rows = [{"figure": fig, "policy": policy.name, "collaboration": collaboration,
+             "r_int": row["r_int"], "n_pl": row["initial_pl"],
+             "steady": row["steady_mean"], "episode": row["episode_mean"]}
+            for row in run_sweep(policy, cfg, "r_int", list(r_ints), "initial_pl", n_pls, 1,
+                                 FIG5_SEED)]
+    return rows, time.perf_counter() - start
+
+
+def fig5(out: Path, quick: bool = False) -> list[dict]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = max(1, min(len(FIG5_CASES), os.cpu_count() or 1))
+    context = multiprocessing.get_context("spawn")  # a clean interpreter, no forked torch state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        # the switching panel is the longest: started first, the two fixed ones share the
+        # other worker
+        futures = {case: pool.submit(_fig5_case, *case, quick) for case in reversed(FIG5_CASES)}
+        rows = []
+        for case in FIG5_CASES:
+            part, seconds = futures[case].result()
+            fig = case[0]
+            rows += part
+            print(f"Fig. {fig}: {len(part)} runs in {seconds:.1f} s")
+    cfg = make_config("paper_abm")
+    n_r, n_n = (6, 6) if quick else (len(FIG5_R_INT), len(FIG5_N_PL))
+    prov = (f"sacrifice reproduce (Fig. 5): preset paper_abm (N={cfg.N}, tau_L={cfg.tau_L:.2f} s "
+            f"deterministic, periodic interactions, tau_p={cfg.tau_p:g} s, T={cfg.T:g} s, "
+            f"dt={cfg.dt:g} s), {n_r} r_int x {n_n} N_PL, one run each, seed "
+            f"{FIG5_SEED}; 5a fixed basic, 5b fixed smart, 5c adaptive alpha={FIG5_ALPHA} "
+            f"(rate=all, warm-up) smart; commit {commit()}")
+    write_atomic(out / "fig5_sim.csv", csv_text(rows, prov))
+    plot_fig5(out)
+    return rows
+
+
+def _fig5_table(out: Path):
+    rows = read_csv(out / "fig5_sim.csv")
+    table = {}
+    for r in rows:
+        table.setdefault(r["figure"], {})[(float(r["r_int"]), int(r["n_pl"]))] = float(r["episode"])
+    return table
+
+
+def plot_fig5(out: Path) -> None:
+    plt = _plt()
+    table = _fig5_table(out)
+    cfg = make_config("paper_abm")
+    N, r_L = cfg.N, cfg.r_L
+    r_dense = np.geomspace(FIG5_R_INT[0], FIG5_R_INT[-1], 200)
+    cmap = plt.get_cmap("viridis")
+    titles = {"5a": "Fig. 5a: fixed modes, basic collaboration",
+              "5b": "Fig. 5b: fixed modes, smart collaboration"}
+    for fig_id, title in titles.items():
+        pts = table[fig_id]
+        fig, ax = plt.subplots(figsize=(6.4, 4))
+        r = np.array([k[0] for k in pts])
+        n = np.array([k[1] for k in pts])
+        sc = ax.scatter(r, list(pts.values()), c=n / N, cmap=cmap, s=12, vmin=0, vmax=1,
+                        label="simulation (one run each)")
+        for frac in (0.1, 0.3, 0.5, 0.7):
+            ax.plot(r_dense, analytic.fixed_mode_productivity(N, frac * N, r_L, r_dense),
+                    color=cmap(frac), lw=1)
+        ax.plot([], [], color="grey", lw=1, label="eq. 2 at $N_{PL}/N$ = 0.1, 0.3, 0.5, 0.7")
+        fig.colorbar(sc, ax=ax, label="$N_{PL}/N$")
+        ax.set_xscale("log")
+        ax.set_xlabel("swarm interaction rate $r_{int}$ (1/s)")
+        ax.set_ylabel("productivity ⟨Π/N⟩ over 200 s")
+        ax.set_title(f"{title} (paper_abm)", fontsize=10)
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=8, loc="upper left")
+        save_figure(fig, out / f"fig{fig_id}.png")
+        plt.close(fig)
+
+    pts = table["5c"]
+    r_vals = sorted({k[0] for k in pts})
+    per_r = np.array([[pts[(r, n)] for n in sorted({k[1] for k in pts})] for r in r_vals])
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    ax.fill_between(r_vals, per_r.min(1), per_r.max(1), color="orange", alpha=0.35,
+                    label="range over initial $N_{PL}$")
+    ax.plot(r_vals, per_r.mean(1), "-o", color="darkorange", ms=3, label="mean over initial $N_{PL}$")
+    ax.plot(r_dense, analytic.adaptive_productivity(N, r_L, r_dense, cfg.tau_p, FIG5_ALPHA), "r--",
+            label="analytic adaptive, $r_{MS}$ = 1/$r_{int}$ (eq. 7)")
+    ax.set_xscale("log")
+    ax.set_xlabel("swarm interaction rate $r_{int}$ (1/s)")
+    ax.set_ylabel("productivity ⟨Π/N⟩ over 200 s")
+    ax.set_title("Fig. 5c: collaborative switching, $r_{MS}$ = 1/$\\hat r$ (paper_abm, smart)",
+                 fontsize=10)
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8, loc="upper left")
+    save_figure(fig, out / "fig5c.png")
+    plt.close(fig)
+
+
+# --- the paper-vs-project table ------------------------------------------------------------------
+def claims(out: Path) -> list[tuple[str, str, str, str]]:
+    """(claim, paper, project's numbers, verdict) for paper sections 4-5."""
+    f4 = read_csv(out / "fig4_analytic.csv")
+    col = lambda name: np.array([float(x[name]) for x in f4])  # noqa: E731
+    r4 = col("r_int")
+    fixed_monotone = all(np.all(np.diff(col(f"fixed_n_pl_{n}")) >= -1e-12) for n in FIG4_N_PL)
+    fstar = col("optimal_pl_fraction")
+    ratio = col("adaptive") / col("optimum")
+    worst = int(np.argmin(ratio))
+    rows = [
+        ("Fixed modes: productivity rises with r_int for every N_PL (Fig. 4a)", "yes",
+         f"all {len(FIG4_N_PL)} curves non-decreasing over r_int 1e-3..1e3: {fixed_monotone}",
+         "reproduced" if fixed_monotone else "not reproduced"),
+        ("Optimal PL fraction falls as r_int grows (eq. 3)", "yes",
+         f"f* = {fstar[0]:.3f} at r_int=1e-3, {fstar[60]:.3f} at 1, {fstar[-1]:.3f} at 1e3; "
+         f"monotone: {bool(np.all(np.diff(fstar) < 0))}",
+         "reproduced" if np.all(np.diff(fstar) < 0) else "not reproduced"),
+        ("Adaptive switching (alpha=0.01) is near-optimal at every r_int (Fig. 4b)", "yes",
+         f"adaptive / optimum: min {ratio.min():.3f} at r_int={r4[worst]:.3g}, "
+         f"{np.mean(ratio >= 0.95):.0%} of r_int within 5%",
+         "not reproduced near the crossover" if ratio.min() < 0.95 else "reproduced"),
+    ]
+    t = _fig5_table(out)
+    cfg = make_config("paper_abm")
+    keys = sorted(k for k in t["5a"] if k[1] > 0)
+    sim = np.array([t["5a"][k] for k in keys])
+    eq2 = np.array([analytic.fixed_mode_productivity(cfg.N, k[1], cfg.r_L, k[0]) for k in keys])
+    err = sim - eq2
+    rows.append(("Simulation tracks eq. 2 in basic fixed mode (Fig. 5a)", "close alignment, "
+                 "minor transient deviations",
+                 f"{len(keys)} runs with N_PL >= 1: sim - eq. 2 mean {err.mean():+.3f}, "
+                 f"mean |.| {np.abs(err).mean():.3f}, max |.| {np.abs(err).max():.3f}, "
+                 f"correlation {np.corrcoef(sim, eq2)[0, 1]:.3f}",
+                 "reproduced" if np.abs(err).mean() < 0.05 else "not reproduced"))
+    paired = [(t["5b"][k], t["5a"][k]) for k in keys]
+    gain = np.array([b - a for b, a in paired])
+    rows.append(("Smart collaboration raises fixed-mode productivity (Fig. 5b vs 5a)",
+                 "significantly higher",
+                 f"higher in {np.mean(gain > 0):.0%} of {len(keys)} runs, mean gain "
+                 f"{gain.mean():+.3f} (max {gain.max():+.3f})",
+                 "reproduced" if np.mean(gain > 0) > 0.8 else "not reproduced"))
+    r_vals = sorted({k[0] for k in t["5c"]})
+    mean_c = np.array([np.mean([v for k, v in t["5c"].items() if k[0] == r]) for r in r_vals])
+    ana_c = analytic.adaptive_productivity(cfg.N, cfg.r_L, np.array(r_vals), cfg.tau_p, FIG5_ALPHA)
+    beats = mean_c > ana_c
+    rows.append(("Collaborative switching mostly beats the analytic adaptive scheme, alpha=1 "
+                 "(Fig. 5c)", "mostly",
+                 f"mean over initial configurations above eq. 7 at {beats.sum()} of {len(r_vals)} "
+                 f"r_int values (mean difference {np.mean(mean_c - ana_c):+.3f})",
+                 "reproduced" if beats.mean() > 0.5 else "not reproduced"))
+    spread = lambda fig, r: np.ptp([v for k, v in t[fig].items() if k[0] == r])  # noqa: E731
+    s_fixed = np.array([spread("5b", r) for r in r_vals])
+    s_switch = np.array([spread("5c", r) for r in r_vals])
+    hi = np.array(r_vals) >= 100
+    rows.append(("Switching narrows the spread over initial configurations; some dependence "
+                 "remains at high r_int", "yes",
+                 f"range over N_PL, mean over r_int: fixed (5b) {s_fixed.mean():.3f}, switching "
+                 f"(5c) {s_switch.mean():.3f}; narrower at {np.mean(s_switch < s_fixed):.0%} of r_int; "
+                 f"5c range at r_int >= 100: {s_switch[hi].mean():.3f}",
+                 "reproduced" if s_switch.mean() < s_fixed.mean() else "not reproduced"))
+    return rows
+
+
+def write_readme(out: Path, timings: dict[str, float]) -> None:
+    rows = claims(out)
+    cmp_rows = read_csv(out / "compare_meanfield_rint1.csv")
+    lines = [
+        "# Results",
+        "",
+        "Every file here is rebuilt from scratch by one command, `sacrifice reproduce` "
+        "(`.venv/bin/sacrifice reproduce`), and each CSV's first line records the command, "
+        "config, seeds and commit that made it. The PNGs are drawn from the CSVs.",
+        "",
+        "| file | what it shows |",
+        "|---|---|",
+        "| `fig4_analytic.csv`, `fig4a.png` | Fig. 4a: eq. 2 over r_int for several fixed N_PL, and the "
+        "optimal fixed configuration of eq. 3 (N=30, r_L=0.04/s) |",
+        "| `fig4b.png` | Fig. 4b: optimal fixed, individual switching (eq. 6), adaptive switching "
+        "with r_MS = 0.01/r_int (eq. 7, tau_p=100 s), and the analytic optimum over all families |",
+        "| `fig5_sim.csv`, `fig5a.png` | Fig. 5a: `paper_abm`, fixed modes, basic collaboration; "
+        "900 runs over 30 r_int x 30 N_PL/N, with eq. 2 curves |",
+        "| `fig5b.png` | Fig. 5b: the same with smart collaboration (every DR is corrected) |",
+        "| `fig5c.png` | Fig. 5c: collaborative switching with the adaptive rule, r_MS = 1/r̂ "
+        "(alpha=1, all interactions), from each of the 30 initial configurations: mean and range, "
+        "with the analytic adaptive curve (eq. 7, r_MS = 1/r_int) |",
+        "| `compare_meanfield_rint1.{csv,png}` | `sacrifice compare` at Fig. 4's parameters and "
+        "r_int=1/s: analytic optimum and the baselines, analytic and simulated (steady state) |",
+        "",
+        "## Paper vs project (sections 4-5)",
+        "",
+        "| claim | paper | project | verdict |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {c} | {p} | {n} | {v} |" for c, p, n, v in rows]
+    lines += [
+        "",
+        "Notes. Fig. 5 productivities are over the whole 200 s episode, as in the paper. The "
+        "simulation's adaptive rule uses each robot's own windowed rate r̂ (about 2 r_int / N for "
+        "all interactions), so at the same alpha it switches about N/2 = 15 times faster than the "
+        "analytic r_MS = alpha / r_int, which uses the swarm-wide rate; the paper compares the two "
+        "as they are, and so do we. Eq. 2 assumes memoryless loss at r_L = 1/tau_L, the "
+        "`paper_abm` loss is deterministic.",
+        "",
+        "## Default comparison (`sacrifice compare`)",
+        "",
+        "| strategy | analytic | simulated (steady, 95% CI) | analytic / optimum | sim / optimum |",
+        "|---|---|---|---|---|",
+    ]
+    for r in cmp_rows:
+        sim = "" if r["sim_steady_mean"] == "nan" else \
+            f"{float(r['sim_steady_mean']):.4f} ± {float(r['sim_steady_ci95']):.4f}"
+        ratio = "" if r["sim_to_optimum"] == "nan" else f"{float(r['sim_to_optimum']):.3f}"
+        lines.append(f"| {r['strategy']} | {float(r['analytic']):.4f} | {sim} | "
+                     f"{float(r['analytic_to_optimum']):.3f} | {ratio} |")
+    lines += ["", f"Built at commit {commit()}; timings on the machine that built it: "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
+    write_atomic(out / "README.md", "\n".join(lines) + "\n")
+
+
+def reproduce(out: Path, quick: bool = False) -> None:
+    from .compare import compare, write_outputs
+
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    start = time.perf_counter()
+    fig4(out)
+    timings["Fig. 4"] = time.perf_counter() - start
+    start = time.perf_counter()
+    fig5(out, quick=quick)
+    timings["Fig. 5 (2,700 runs)" if not quick else "Fig. 5 (quick)"] = time.perf_counter() - start
+    start = time.perf_counter()
+    cfg = make_config("meanfield", r_int=1.0)
+    args = argparse.Namespace(preset="meanfield", set=[("r_int", 1.0)], runs=64, seed=0,
+                              alpha=FIG4["alpha"])
+    rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=True)
+    write_outputs(rows, cfg, args, out)
+    timings["comparison"] = time.perf_counter() - start
+    write_readme(out, timings)
+    total = sum(timings.values())
+    print(f"rebuilt {out} in {total:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")")

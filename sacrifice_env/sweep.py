@@ -1,0 +1,124 @@
+"""Grids over two config fields. ``r_int`` and ``initial_pl`` vary per swarm inside one
+batch (the core takes one interaction rate and one initial configuration per swarm); any
+other field is looped over, one batch per value."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+
+import numpy as np
+import torch
+
+from .config import SwarmConfig
+from .evaluate import evaluate
+
+BATCHED = ("r_int", "initial_pl")
+MEMORY_FRACTION = 0.7
+
+
+def parse_values(field: str, text: str) -> list:
+    """``a,b,c`` or ``START:STOP:COUNT[:log]`` (integers for initial_pl and N)."""
+    integer = field in ("initial_pl", "N")
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
+                raise ValueError
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1:
+                raise ValueError
+            values = (np.geomspace(start, stop, count) if len(parts) == 4
+                      else np.linspace(start, stop, count))
+            values = values.tolist()
+        else:
+            values = [float(v) if not integer else v for v in text.split(",")]
+        if integer:
+            rounded = [int(round(float(v))) for v in values]
+            if any(abs(float(v) - r) > 1e-9 for v, r in zip(values, rounded)):
+                raise ValueError
+            values = sorted(set(rounded))
+    except ValueError:
+        raise ValueError(
+            f"values for {field} must be 'a,b,c' or 'START:STOP:COUNT[:log]'"
+            f"{' of integers' if integer else ''}, got {text!r}") from None
+    return values
+
+
+def _available_bytes() -> int:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def batch_bytes(cfg: SwarmConfig, B: int) -> int:
+    """A generous estimate of one batch's memory: the interaction windows dominate."""
+    window = B * cfg.window_steps * 2 * cfg.N * 2
+    per_robot = B * cfg.N * 200  # state, observations and temporaries of one step
+    return window + per_robot
+
+
+def check_memory(cfg: SwarmConfig, B: int) -> None:
+    need, have = batch_bytes(cfg, B), _available_bytes()
+    if need > MEMORY_FRACTION * have:
+        raise MemoryError(
+            f"a batch of {B} swarms needs about {need / 2**30:.1f} GiB "
+            f"(window of {cfg.window_steps} steps x {cfg.N} robots), more than "
+            f"{MEMORY_FRACTION:.0%} of the {have / 2**30:.1f} GiB available: use fewer runs or "
+            "values, or a coarser dt")
+
+
+def run_sweep(policy, cfg: SwarmConfig, x: str, xs: list, y: str, ys: list, runs: int,
+              seed: int, progress: bool = False) -> list[dict]:
+    """Evaluate ``policy`` at every (x, y) of the grid, ``runs`` swarms each; one row per
+    grid point with the steady-state and whole-episode summaries."""
+    if x == y:
+        raise ValueError(f"--x and --y are both {x!r}")
+    for field in (x, y):
+        if field not in SwarmConfig.__dataclass_fields__ or field == "preset":
+            raise ValueError(f"unknown config field {field!r}; valid fields: "
+                             f"{sorted(f for f in SwarmConfig.__dataclass_fields__ if f != 'preset')}")
+    looped = [f for f in (x, y) if f not in BATCHED]
+    batched = [f for f in (x, y) if f in BATCHED]
+    grid = {x: xs, y: ys}
+    rows = []
+    for outer in itertools.product(*(grid[f] for f in looped)):
+        base = cfg.replace(**dict(zip(looped, outer)))
+        cells = list(itertools.product(*(grid[f] for f in batched)))
+        per_cell = [dict(zip(batched, c)) for c in cells]
+        for cell in per_cell:  # validate every value before anything runs
+            base.replace(**cell)
+        B = len(per_cell) * runs
+        check_memory(base, B)
+        r_int = [c.get("r_int", base.r_int) for c in per_cell for _ in range(runs)]
+        masks = torch.zeros((B, base.N), dtype=torch.bool)
+        for i, cell in enumerate(c for c in per_cell for _ in range(runs)):
+            if "initial_pl" in cell:
+                n_pl = cell["initial_pl"]
+            else:
+                own = policy.initial_pl(base.replace(r_int=cell.get("r_int", base.r_int)))
+                n_pl = base.initial_pl if own is None else own
+            masks[i, list(range(n_pl)) if isinstance(n_pl, int) else list(n_pl)] = True
+        res = evaluate(policy, base, B, seed, initial_pl=masks,
+                       r_int=r_int if "r_int" in batched else None, progress=progress)
+        for j, cell in enumerate(per_cell):
+            part = slice(j * runs, (j + 1) * runs)
+            steady, episode = res.steady[part], res.episode[part]
+            row = dict(zip(looped, outer))
+            row.update(cell)
+            row.update({
+                "runs": runs,
+                "steady_mean": float(steady.mean()),
+                "steady_std": float(steady.std(ddof=1)) if runs > 1 else math.nan,
+                "episode_mean": float(episode.mean()),
+                "episode_std": float(episode.std(ddof=1)) if runs > 1 else math.nan,
+            })
+            rows.append({k: row[k] for k in (x, y)} | {k: v for k, v in row.items() if k not in (x, y)})
+    return rows
+
