@@ -62,16 +62,19 @@ def _config(args):
 def _policy(args, cfg):
     from baselines import BASELINES
 
+    if args.policy == "fixed" and args.n_pl is None:
+        args.parser.error("--policy fixed needs --n-pl")
     try:
         if args.policy == "fixed":
-            if args.n_pl is None:
-                args.parser.error("--policy fixed needs --n-pl")
-            return BASELINES["fixed"](args.n_pl)
-        if args.policy == "adaptive":
-            return BASELINES["adaptive"](alpha=args.alpha, rate=args.rate)
-        return BASELINES[args.policy]()
+            policy = BASELINES["fixed"](args.n_pl)
+        elif args.policy == "adaptive":
+            policy = BASELINES["adaptive"](alpha=args.alpha, rate=args.rate)
+        else:
+            policy = BASELINES[args.policy]()
+        policy.initial_pl(cfg)  # checks the policy against the config before anything runs
     except ValueError as err:
         args.parser.error(str(err))
+    return policy
 
 
 def _add_config_args(p, default_preset):
