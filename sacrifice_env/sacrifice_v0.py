@@ -82,7 +82,6 @@ Version history
 
 from __future__ import annotations
 
-import functools
 from numbers import Integral
 from typing import Any
 

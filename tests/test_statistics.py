@@ -45,11 +45,6 @@ def keep(code, gen):
     return torch.zeros_like(code, dtype=torch.bool)
 
 
-def individual(code, gen):
-    """Individual mode-switching: a lost DR switches at once, and a PL switches back."""
-    return (code == LOST) | (code == PL)
-
-
 def collaborative(r_ms, dt):
     """A lost DR or a PL switches at rate r_ms (probability 1 - exp(-r_ms dt) per step)."""
     p = -math.expm1(-r_ms * dt)
@@ -92,24 +87,8 @@ def test_fixed_modes_match_eq2(r_int, n_pl):
     assert abs(sim - fixed_in_steps(cfg.N, n_pl, r_int, cfg.dt)) < 4 * se
 
 
-# --- individual switching, eq. 6 --------------------------------------------------------------
-# No PL ever meets anyone (a new PL switches back before the next step's interactions), so
-# robots are independent and eq. 6 is exact in continuous time. In steps: the policy sees a
-# loss one step late, a PL switches one step late, and PL_dagger lasts m = ceil(X / dt)
-# steps; a cycle is G + m steps with G ~ Geometric(p), p = 1 - exp(-r_L dt), and
-# E[m] = 1 / (1 - exp(-dt / tau_p)), so the step-exact value is
-# (E[G] - 1) / (E[G] + E[m]) = 0.1986 instead of 0.2: -0.7 %. Measured SE (B=400,
-# T=1500 s): 0.41 %, so 4 SE + bias = 2.3 % < 3 %; the step-exact value is checked to 4 SE.
-@pytest.mark.slow
-def test_individual_switching_matches_eq6():
-    cfg = make_config("meanfield", T=1500.0)
-    theory = an.individual_switching_productivity(R_L, TAU_P)
-    sim, se = steady_productivity(cfg, B=400, policy=individual)
-    assert se < 0.005 * theory
-    assert sim == pytest.approx(theory, rel=0.03), (sim, se, theory)
-    e_g = 1 / -math.expm1(-R_L * cfg.dt)
-    e_m = 1 / -math.expm1(-cfg.dt / TAU_P)
-    assert abs(sim - (e_g - 1) / (e_g + e_m)) < 4 * se
+# Individual switching against eq. 6 is tested through the baseline itself, in
+# tests/test_baselines.py.
 
 
 # --- collaborative switching, eq. 7 -------------------------------------------------------------
