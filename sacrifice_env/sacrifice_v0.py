@@ -146,6 +146,7 @@ class SacrificeParallelEnv(ParallelEnv):
         self._generator.seed()
         self._state = None
         self._obs = None
+        self._global = None
         self._switch = torch.zeros((1, N), dtype=torch.bool, device=self.sim.device)
         self._done = False
 
@@ -188,6 +189,8 @@ class SacrificeParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         if self._state is None:
             raise ValueError("state() called before reset()")
+        if self._global is None:  # built on demand: most loops never ask for it
+            self._global = self.sim.global_state(self._state, *self._obs_code)[0].numpy(force=True)
         return self._global
 
     def render(self) -> str | None:
@@ -228,7 +231,8 @@ class SacrificeParallelEnv(ParallelEnv):
             code = self.sim.agent_state(self._state)
         obs = self.sim.observe(self._state, code)
         self._obs = obs[0].numpy(force=True)
-        self._global = self.sim.global_state(self._state, obs, code)[0].numpy(force=True)
+        self._obs_code = (obs, code)
+        self._global = None
         self._code = code[0].tolist()
         self._prod = self.sim.productivity(self._state)[0].tolist()
 
