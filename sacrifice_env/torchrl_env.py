@@ -1,0 +1,149 @@
+"""A native TorchRL env over the batched core: ``batch_size=[B]``, one group ``"agents"``.
+
+Keys, as TorchRL's multi-agent envs (VmasEnv) lay them out:
+
+- ``("agents", "observation")`` (B, N, OBS_DIM) float32, the order of ``OBS_FIELDS``;
+- ``("agents", "action_mask")`` (B, N, 2) bool, switch forbidden in PL_dagger;
+- ``"state"`` (B, N * OBS_DIM + 4) float32, the global state for centralized critics;
+- ``("agents", "action")`` (B, N) int64, 0 keep, 1 switch (Categorical(2));
+- ``("agents", "reward")`` (B, N, 1) float32, the team (or individual) reward of the core;
+- ``"done"``, ``"terminated"``, ``"truncated"`` (B, 1) and the same under ``"agents"``
+  (B, N, 1): truncation at T, never termination.
+
+A partial reset through ``"_reset"`` (B, 1) resets only the marked swarms. Seeding goes
+through ``set_seed``; the env draws only from its own ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .config import SwarmConfig, make_config
+from .core import OBS_DIM, Simulator
+
+
+class SacrificeEnv(EnvBase):
+    """``SacrificeEnv(batch_size=64, preset="meanfield", r_int=1.0, device="cpu")``."""
+
+    def __init__(
+        self,
+        batch_size: int = 1,
+        preset: str | None = "paper_abm",
+        device: str | torch.device = "cpu",
+        config: SwarmConfig | None = None,
+        **fields: Any,
+    ) -> None:
+        if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} out of range: must be an int >= 1")
+        if config is not None and fields:
+            raise ValueError("give a config or config fields, not both")
+        self.config = config if config is not None else make_config(preset, **fields)
+        super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        self.sim = Simulator(self.config, self.device)
+        self._generator = torch.Generator(device=self.device)
+        self._generator.seed()
+        self._swarms = None
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        B, N = self.batch_size[0], self.config.N
+        dev = self.device
+        high = torch.tensor([1, 1, 1, 1, 1, 1, torch.inf, torch.inf, 1], dtype=torch.float32)
+        state_high = torch.cat([high.repeat(N), torch.ones(4)])
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=Bounded(low=torch.zeros(B, N, OBS_DIM), high=high.expand(B, N, OBS_DIM),
+                                    shape=(B, N, OBS_DIM), dtype=torch.float32, device=dev),
+                action_mask=Categorical(n=2, shape=(B, N, 2), dtype=torch.bool, device=dev),
+                shape=(B, N),
+            ),
+            state=Bounded(low=torch.zeros(B, state_high.numel()), high=state_high.expand(B, -1),
+                          shape=(B, state_high.numel()), dtype=torch.float32, device=dev),
+            shape=(B,),
+            device=dev,
+        )
+        self.action_spec = Composite(
+            agents=Composite(action=Categorical(n=2, shape=(B, N), dtype=torch.int64, device=dev),
+                             shape=(B, N)),
+            shape=(B,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded(shape=(B, N, 1), dtype=torch.float32, device=dev),
+                             shape=(B, N)),
+            shape=(B,),
+            device=dev,
+        )
+        flag = lambda *shape: Categorical(n=2, shape=shape, dtype=torch.bool, device=dev)  # noqa: E731
+        self.done_spec = Composite(
+            done=flag(B, 1), terminated=flag(B, 1), truncated=flag(B, 1),
+            agents=Composite(done=flag(B, N, 1), terminated=flag(B, N, 1),
+                             truncated=flag(B, N, 1), shape=(B, N)),
+            shape=(B,),
+            device=dev,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._generator.seed()
+        else:
+            self._generator.manual_seed(int(seed))
+
+    def _observation(self, code: torch.Tensor | None = None) -> dict:
+        obs = self.sim.observe(self._swarms, code)
+        return {
+            ("agents", "observation"): obs,
+            ("agents", "action_mask"): self.sim.action_mask(self._swarms).to(torch.bool),
+            "state": self.sim.global_state(self._swarms, obs, code),
+        }
+
+    def _flags(self, truncated: torch.Tensor) -> dict:
+        B, N = self.batch_size[0], self.config.N
+        top = truncated.view(B, 1)
+        # the shared flag expanded to the agents' shape, as TorchRL's GAE expects per agent
+        per_agent = top.unsqueeze(1).expand(B, N, 1).clone()
+        zeros, zeros_agents = torch.zeros_like(top), torch.zeros_like(per_agent)
+        return {"done": top, "terminated": zeros, "truncated": top.clone(),
+                ("agents", "done"): per_agent, ("agents", "terminated"): zeros_agents,
+                ("agents", "truncated"): per_agent.clone()}
+
+    @torch.no_grad()
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.batch_size[0]
+        mask = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+            if mask is None:
+                nested = tensordict.get(("agents", "_reset"), None)
+                mask = None if nested is None else nested.reshape(B, -1).any(dim=1)
+        if self._swarms is None or mask is None:
+            self._swarms = self.sim.init(B)
+        else:
+            self.sim.reset(self._swarms, mask.reshape(B).to(self.device))
+        out = self._observation()
+        out.update(self._flags(self._swarms.t >= self.config.n_steps))
+        return self._pack(out)
+
+    @torch.no_grad()
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(("agents", "action"))
+        if action.shape[-1] == 2 and action.dim() == 3:  # one-hot actions
+            action = action.argmax(-1)
+        result = self.sim.step(self._swarms, action.to(torch.bool), self._generator)
+        out = self._observation(result.code)
+        out[("agents", "reward")] = result.reward.to(torch.float32).unsqueeze(-1)
+        out.update(self._flags(result.truncated))
+        return self._pack(out)
+
+    def _pack(self, out: dict) -> TensorDictBase:
+        """A tensordict of batch [B] whose "agents" entry has batch [B, N]."""
+        agents = {k[1]: v for k, v in out.items() if isinstance(k, tuple)}
+        root = {k: v for k, v in out.items() if not isinstance(k, tuple)}
+        B, N = self.batch_size[0], self.config.N
+        root["agents"] = TensorDict(agents, batch_size=(B, N), device=self.device)
+        return TensorDict(root, batch_size=self.batch_size, device=self.device)

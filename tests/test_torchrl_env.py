@@ -1,0 +1,104 @@
+"""The native TorchRL env and TorchRL's own PettingZoo wrapper around sacrifice_v0."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+from torchrl.envs.utils import MarlGroupMapType, check_env_specs
+
+from sacrifice_env import Simulator, make_config, sacrifice_v0
+from sacrifice_env.torchrl_env import SacrificeEnv
+
+
+@pytest.mark.parametrize("preset, B, kw", [
+    ("meanfield", 1, dict(T=5.0)),
+    ("meanfield", 5, dict(T=5.0, initial_pl=4)),
+    ("paper_abm", 3, dict(T=0.5, N=7, reward="individual")),
+])
+def test_native_env_passes_check_env_specs(preset, B, kw):
+    check_env_specs(SacrificeEnv(batch_size=B, preset=preset, **kw), seed=0)
+
+
+@pytest.mark.parametrize("kw", [dict(preset="meanfield", T=5.0, N=5), dict(preset="paper_abm", T=0.3)])
+def test_pettingzoo_wrapper_passes_check_env_specs(kw):
+    env = PettingZooWrapper(sacrifice_v0.parallel_env(**kw),
+                            group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, return_state=True)
+    check_env_specs(env, seed=0)
+
+
+def _actions(B, N, steps, seed):
+    g = torch.Generator().manual_seed(seed)
+    return [(torch.rand((B, N), generator=g) < 0.1).long() for _ in range(steps)]
+
+
+def test_torchrl_env_equals_the_core_it_wraps():
+    cfg = make_config("meanfield", T=20.0, initial_pl=5)
+    B, steps = 4, cfg.n_steps
+    env = SacrificeEnv(batch_size=B, config=cfg)
+    env.set_seed(11)
+    td = env.reset()
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(11)
+    assert torch.equal(td["agents", "observation"], sim.observe(state))
+    for action in _actions(B, cfg.N, steps, 0):
+        td["agents", "action"] = action
+        nxt = env.step(td)["next"]
+        result = sim.step(state, action.bool(), gen)
+        assert torch.equal(nxt["agents", "observation"], sim.observe(state))
+        assert torch.equal(nxt["state"], sim.global_state(state))
+        assert torch.equal(nxt["agents", "reward"][..., 0], result.reward.float())
+        assert torch.equal(nxt["truncated"][:, 0], result.truncated)
+        td = nxt
+    assert bool(td["done"].all()) and not bool(td["terminated"].any())
+
+
+def test_done_flags_at_both_levels_truncate_exactly_at_T():
+    env = SacrificeEnv(batch_size=2, preset="paper_abm", T=0.2, N=4)
+    td = env.reset()
+    n = env.config.n_steps
+    for k in range(n):
+        td["agents", "action"] = torch.zeros((2, 4), dtype=torch.long)
+        td = env.step(td)["next"]
+        last = k == n - 1
+        for key in ("done", "truncated"):
+            assert bool(td[key].all()) == last and bool(td[key].any()) == last
+            assert torch.equal(td["agents", key], td[key].unsqueeze(1).expand(2, 4, 1))
+        assert not td["terminated"].any() and not td["agents", "terminated"].any()
+
+
+def test_partial_reset_resets_only_the_marked_swarms():
+    env = SacrificeEnv(batch_size=3, preset="meanfield", T=50.0, initial_pl=3)
+    env.set_seed(0)
+    td = env.reset()
+    for action in _actions(3, 30, 40, 1):
+        td["agents", "action"] = action
+        td = env.step(td)["next"]
+    before = env._swarms.clone()
+    # as a collector does: the current data with "_reset" marking the swarms to restart
+    out = env.reset(td.clone().set("_reset", torch.tensor([[True], [False], [True]])))
+    assert env._swarms.t.tolist() == [0, 40, 0]
+    assert torch.equal(env._swarms.err[1], before.err[1])
+    assert torch.equal(out["agents", "observation"][1], td["agents", "observation"][1])
+    fresh = SacrificeEnv(batch_size=1, preset="meanfield", T=50.0, initial_pl=3).reset()
+    assert torch.equal(out["agents", "observation"][0], fresh["agents", "observation"][0])
+
+
+def test_same_seed_same_rollout_and_a_different_seed_differs():
+    def rollout(seed):
+        env = SacrificeEnv(batch_size=2, preset="meanfield", T=30.0)
+        env.set_seed(seed)
+        torch.manual_seed(123)  # the random policy of rollout(); the env has its own generator
+        return env.rollout(60, break_when_any_done=False)
+
+    a, b, c = rollout(5), rollout(5), rollout(6)
+    assert (a == b).all()
+    assert not torch.equal(a["next", "agents", "observation"], c["next", "agents", "observation"])
+
+
+def test_bad_batch_size_and_mixed_config_arguments():
+    with pytest.raises(ValueError, match="batch_size"):
+        SacrificeEnv(batch_size=0)
+    with pytest.raises(ValueError, match="not both"):
+        SacrificeEnv(config=make_config("meanfield"), r_int=2.0)
