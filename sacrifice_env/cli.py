@@ -1,5 +1,5 @@
 """The ``sacrifice`` command line: ``analytic``, ``evaluate``, ``sweep``, ``compare``,
-``reproduce``. Every subcommand has ``--help``; ``--json`` prints machine-readable output.
+``reproduce``, ``train``. Every subcommand has ``--help``; ``--json`` prints machine-readable output.
 
 Config overrides are given as ``--set FIELD=VALUE`` (repeatable), e.g.
 ``--set r_int=3 --set collaboration=basic``; values are Python literals or plain strings.
@@ -62,6 +62,17 @@ def _config(args):
 def _policy(args, cfg):
     from baselines import BASELINES
 
+    if args.policy.endswith(".pt"):
+        from train.policy import LearnedPolicy
+
+        try:
+            policy = LearnedPolicy(args.policy)
+            policy.reset(cfg, 1)  # checks the robot count against the config
+        except ValueError as err:
+            args.parser.error(str(err))
+        return policy
+    if args.policy not in POLICIES:
+        args.parser.error(f"--policy {args.policy!r} unknown: use one of {list(POLICIES)} or a .pt file")
     if args.policy == "fixed" and args.n_pl is None:
         args.parser.error("--policy fixed needs --n-pl")
     try:
@@ -90,7 +101,8 @@ def _add_config_args(p, default_preset):
 
 
 def _add_policy_args(p):
-    p.add_argument("--policy", choices=POLICIES, default="adaptive", help="baseline policy")
+    p.add_argument("--policy", default="adaptive",
+                   help=f"a baseline ({', '.join(POLICIES)}) or a trained policy file (.pt)")
     p.add_argument("--n-pl", type=_number("--n-pl", int, 0, False),
                    help="number of PLs for --policy fixed")
     p.add_argument("--alpha", type=_number("--alpha", float, 0.0, True), default=1.0,
@@ -252,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="results", help="where to write the CSV and PNG (default results)")
     p.set_defaults(func=cmd_compare)
 
+    # listed for --help; main() hands "train ..." to train.mappo's own parser
+    sub.add_parser("train", help="MAPPO / IPPO training (sacrifice train --help)", add_help=False)
+
     p = sub.add_parser("reproduce", help="rebuild every well-mixed table and figure in results/")
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
@@ -263,6 +278,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["train"]:  # its own argument parser, help included
+        from train.mappo import main as train_main
+
+        return train_main(argv[1:])
     args = build_parser().parse_args(argv)
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
         args.parser.error("--r-int-min must be below --r-int-max")
