@@ -1,5 +1,6 @@
 """The ``sacrifice`` command line: ``analytic``, ``evaluate``, ``sweep``, ``compare``,
-``reproduce``, ``train``. Every subcommand has ``--help``; ``--json`` prints machine-readable output.
+``reproduce``, ``train``. Every subcommand has ``--help``; ``analytic``, ``evaluate``,
+``sweep`` and ``compare`` print JSON with ``--json``.
 
 Config overrides are given as ``--set FIELD=VALUE`` (repeatable), e.g.
 ``--set r_int=3 --set collaboration=basic``; values are Python literals or plain strings.
@@ -94,7 +95,7 @@ def _add_config_args(p, default_preset):
     p.add_argument("--set", type=_override, action="append", default=[], metavar="FIELD=VALUE",
                    help="override one config field (repeatable)")
     p.add_argument("--runs", type=_number("--runs", int, 1, False), default=64,
-                   help="swarms simulated, in one batch (default 64)")
+                   help="swarms simulated per setting, in one batch (default %(default)s)")
     p.add_argument("--seed", type=_number("--seed", int, 0, False), default=0,
                    help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -282,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["train"]:  # its own argument parser, help included
         from train.mappo import main as train_main
 
-        return train_main(argv[1:])
+        return train_main(argv[1:], prog="sacrifice train")
     args = build_parser().parse_args(argv)
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
         args.parser.error("--r-int-min must be below --r-int-max")

@@ -64,8 +64,10 @@ empty interaction windows.
 
 Episode end
 -----------
-No termination. Every robot is truncated after T / dt steps. Stepping after that, or
-before ``reset``, raises ``ValueError``.
+No termination. Every robot is truncated after T / dt steps. The parallel env raises
+``ValueError`` when stepped after that or before ``reset``; the AEC env (``env()``) leaves
+call order to PettingZoo's ``OrderEnforcingWrapper``, which asserts before ``reset`` and
+warns after the end.
 
 Arguments
 ---------

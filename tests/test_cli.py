@@ -36,6 +36,13 @@ def test_every_subcommand_has_help(sub, capsys):
     assert "usage: sacrifice " + sub in capsys.readouterr().out
 
 
+def test_help_shows_each_subcommand_default_runs(capsys):
+    for sub, runs in (("evaluate", 64), ("sweep", 1)):
+        with pytest.raises(SystemExit):
+            main([sub, "--help"])
+        assert f"(default {runs})" in " ".join(capsys.readouterr().out.split())
+
+
 def test_console_script_is_installed():
     exe = os.path.join(os.path.dirname(sys.executable), "sacrifice")
     done = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)

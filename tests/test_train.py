@@ -92,3 +92,21 @@ def test_the_cli_evaluates_a_trained_policy(trained, capsys):
     assert main(["evaluate", "--policy", str(out / "policy.pt"), "--set", "T=4.0",
                  "--set", "N=6", "--runs", "4", "--json"]) == 0
     assert '"policy": "mappo"' in capsys.readouterr().out
+
+
+def test_resume_refuses_arguments_that_differ_from_the_checkpoint(tmp_path):
+    args = EASY + ["--set", "T=0.5", "--total-iters", "1", "--out", str(tmp_path)]
+    train(parse_args(args))
+    with pytest.raises(ValueError, match="num_envs: 8 -> 4"):
+        train(parse_args(args + ["--total-iters", "2", "--resume", "--num-envs", "4"]))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--preset", "nope"], "invalid choice: 'nope'"),
+    (["--set", "r_int=-3"], "r_int=-3 out of range"),
+    (["--set", "r_int"], "--set takes FIELD=VALUE"),
+])
+def test_training_config_errors_are_usage_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        train_main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err

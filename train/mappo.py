@@ -30,7 +30,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from sacrifice_env import OBS_DIM, OBS_FIELDS, make_config
+from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
 from sacrifice_env.outputs import write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
 
@@ -104,12 +104,15 @@ def build_modules(N: int, args: Args):
     return actor, critic
 
 
-def parse_args(argv=None) -> Args:
-    parser = argparse.ArgumentParser(prog="train.mappo", description=__doc__.split("\n\n")[0])
+def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         if f.type in ("bool", bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
+                                help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
+        elif f.name == "preset":
+            parser.add_argument(flag, choices=sorted(PRESETS), default=f.default,
                                 help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
         elif f.name == "set":
             parser.add_argument(flag, action="append", default=[], metavar="FIELD=VALUE",
@@ -127,6 +130,10 @@ def parse_args(argv=None) -> Args:
             parser.error(f"--{name} must be in ({low}, {high}]")
     if not (args.lr > 0 and args.entropy >= 0):
         parser.error("--lr must be > 0 and --entropy >= 0")
+    try:
+        make_config(args.preset, **_overrides(args.set))
+    except ValueError as err:
+        parser.error(str(err))
     return args
 
 
@@ -151,7 +158,9 @@ def _overrides(items: list[str]) -> dict:
 
     out = {}
     for item in items:
-        name, _, raw = item.partition("=")
+        name, eq, raw = item.partition("=")
+        if not eq:
+            raise ValueError(f"--set takes FIELD=VALUE, got {item!r}")
         try:
             out[name] = ast.literal_eval(raw)
         except (ValueError, SyntaxError):
@@ -188,6 +197,7 @@ def train(args: Args) -> list[dict]:
         if not ckpt_path.exists():
             raise FileNotFoundError(f"--resume: no checkpoint at {ckpt_path}")
         ckpt = torch.load(ckpt_path, weights_only=False)
+        _check_resumable(ckpt["args"], args)
         loss.load_state_dict(ckpt["loss"])
         optim.load_state_dict(ckpt["optim"])
         start_iter, rows = ckpt["iteration"], ckpt["log"]
@@ -254,6 +264,18 @@ def train(args: Args) -> list[dict]:
     return rows
 
 
+# what may change between a run and its resumption: how far to go and how to checkpoint
+_RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out"}
+
+
+def _check_resumable(saved: dict, args: Args) -> None:
+    changed = {k: (v, getattr(args, k)) for k, v in saved.items()
+               if k not in _RESUMABLE_CHANGES and getattr(args, k) != v}
+    if changed:
+        detail = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in changed.items())
+        raise ValueError(f"--resume with arguments that differ from the checkpoint's ({detail})")
+
+
 def _batch_loss(loss: ClipPPOLoss, buffer: ReplayBuffer) -> float:
     """The PPO loss over the whole batch, without updating anything: the training loop
     should lower it on the batch it trains on."""
@@ -262,8 +284,8 @@ def _batch_loss(loss: ClipPPOLoss, buffer: ReplayBuffer) -> float:
     return float(values["loss_objective"] + values["loss_critic"] + values["loss_entropy"])
 
 
-def main(argv=None) -> int:
-    train(parse_args(argv))
+def main(argv=None, prog: str = "python -m train.mappo") -> int:
+    train(parse_args(argv, prog))
     return 0
 
 

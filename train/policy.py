@@ -23,7 +23,7 @@ class LearnedPolicy(Policy):
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"policy file {str(path)!r} not found")
-        saved = torch.load(path, weights_only=False)
+        saved = torch.load(path, weights_only=False, map_location="cpu")
         self.args = Args(**saved["args"])
         self.N = saved["config"]["N"]
         self.name = "mappo" if self.args.mappo else "ippo"
@@ -40,8 +40,11 @@ class LearnedPolicy(Policy):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
+        if next(self._net.parameters()).device != obs.device:
+            self._net.to(obs.device)
         logits = self._net(obs)
         if self.greedy or self._generator is None:
             return logits.argmax(-1).bool()
         probs = torch.softmax(logits, -1)[..., 1]
-        return torch.rand(probs.shape, generator=self._generator) < probs
+        u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
+        return u.to(obs.device) < probs
