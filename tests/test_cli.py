@@ -175,6 +175,9 @@ def test_batch_memory_estimate_counts_the_windows():
 def test_write_atomic_leaves_the_old_file_whole_when_interrupted(tmp_path, monkeypatch):
     target = tmp_path / "table.csv"
     write_atomic(target, "old\n")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~umask  # as open() would make it
 
     def boom(src, dst):
         raise KeyboardInterrupt
