@@ -12,6 +12,7 @@ import argparse
 import ast
 import json
 import math
+import shlex
 import sys
 from pathlib import Path
 
@@ -112,6 +113,17 @@ def _add_policy_args(p):
                    help="adaptive rule's windowed rate: all or effective interactions")
 
 
+def _write_rows(args, rows: list[dict]) -> bool:
+    """Write ``rows`` to ``--out`` (CSV whose provenance line is the exact command and the
+    commit) and print them as JSON with ``--json``; True when JSON was printed."""
+    if args.out:
+        command = "sacrifice " + " ".join(shlex.quote(a) for a in args.argv)
+        write_atomic(args.out, csv_text(rows, f"{command}; commit {commit()}"))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    return args.json
+
+
 # --- subcommands ------------------------------------------------------------------------------
 def cmd_analytic(args) -> int:
     r_int = np.geomspace(args.r_int_min, args.r_int_max, args.points)
@@ -131,13 +143,7 @@ def cmd_analytic(args) -> int:
             "optimum": float(opt.productivity[i]),
             "optimum_strategy": str(opt.strategy[i]),
         })
-    if args.out:
-        prov = (f"sacrifice analytic --N {N} --r-L {r_L} --tau-p {tau_p} --alpha {alpha} "
-                f"--r-int-min {args.r_int_min} --r-int-max {args.r_int_max} --points {args.points}; "
-                f"commit {commit()}")
-        write_atomic(args.out, csv_text(rows, prov))
-    if args.json:
-        print(json.dumps(rows, indent=1))
+    if _write_rows(args, rows):
         return 0
     print(f"mean-field model: N={N}, r_L={r_L}/s, tau_p={tau_p} s, adaptive alpha={alpha}")
     print(f"{'r_int':>10s} {'f*':>7s} {'fixed*':>8s} {'N_PL':>5s} {'indiv':>7s} {'adaptive':>9s} "
@@ -187,13 +193,7 @@ def cmd_sweep(args) -> int:
                          progress=not args.json)
     except (ValueError, MemoryError) as err:
         args.parser.error(str(err))
-    if args.out:
-        prov = (f"sacrifice sweep --preset {args.preset} {' '.join('--set %s=%r' % kv for kv in args.set)} "
-                f"--policy {policy.name} --x {args.x} --x-values {args.x_values} --y {args.y} "
-                f"--y-values {args.y_values} --runs {args.runs} --seed {args.seed}; commit {commit()}")
-        write_atomic(args.out, csv_text(rows, prov))
-    if args.json:
-        print(json.dumps(rows, indent=1))
+    if _write_rows(args, rows):
         return 0
     print(f"{args.x:>12s} {args.y:>12s} {'steady':>8s} {'episode':>8s}")
     for r in rows:
@@ -285,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return train_main(argv[1:], prog="sacrifice train")
     args = build_parser().parse_args(argv)
+    args.argv = argv
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
         args.parser.error("--r-int-min must be below --r-int-max")
     return args.func(args)

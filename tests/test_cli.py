@@ -213,3 +213,11 @@ def test_reproduce_quick_writes_every_file_with_provenance(tmp_path, capsys):
             assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     readme = (tmp_path / "README.md").read_text()
     assert readme.count("| reproduced |") + readme.count("| not reproduced") >= 7
+
+
+def test_csv_provenance_is_the_exact_command(tmp_path, capsys):
+    out = tmp_path / "a.csv"
+    assert main(["analytic", "--points", "3", "--out", str(out)]) == 0
+    first = out.read_text().splitlines()[0]
+    assert first.startswith(f"# sacrifice analytic --points 3 --out {out}; commit ")
+    assert len(read_csv(out)) == 3
