@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import io
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ from torchrl.modules import MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
+from sacrifice_env.evaluate import evaluate
 from sacrifice_env.outputs import write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
 
@@ -45,26 +47,38 @@ class Args:
     """centralised critic (MAPPO); --no-mappo gives IPPO"""
     seed: int = 0
     """seed of the env, the networks and the sampling"""
-    num_envs: int = 16
+    num_envs: int = 32
     """swarms simulated in parallel (the env's batch)"""
-    total_iters: int = 20
+    train_T: float = 0.0
+    """episode length T of the training env (0: the config's T); the actor never sees the
+    time, so a policy trained on short episodes acts the same in long ones"""
+    total_iters: int = 40
     """training iterations, each one episode of every swarm"""
     epochs: int = 4
     """PPO epochs over each batch"""
     minibatch: int = 4096
     """frames (swarm-steps) per minibatch"""
-    lr: float = 3e-4
+    lr: float = 1e-3
     """Adam learning rate"""
-    gamma: float = 0.995
+    gamma: float = 0.999
     """discount per step"""
-    lmbda: float = 0.95
+    lmbda: float = 0.99
     """GAE lambda"""
-    clip: float = 0.2
-    """PPO clip epsilon"""
-    entropy: float = 0.01
+    clip: float = 0.5
+    """PPO clip epsilon (wide: the switching probabilities must move by orders of
+    magnitude, and a ratio clipped at 1.2 lets a rare action grow only 20% per epoch)"""
+    entropy: float = 0.001
     """entropy bonus coefficient"""
     hidden: int = 64
     """units in each of the two hidden layers"""
+    switch_prior: float = 0.01
+    """probability of switching per step of the untrained actor (its output bias)"""
+    eval_every: int = 0
+    """evaluate the policy with the shared harness every this many iterations (0: never)"""
+    eval_runs: int = 64
+    """swarms per periodic evaluation (full-length episodes of the config)"""
+    tensorboard: bool = False
+    """also log every row to TensorBoard, under out/tb"""
     checkpoint_every: int = 5
     """write a checkpoint every this many iterations (and at the end)"""
     out: str = "runs/mappo"
@@ -74,28 +88,44 @@ class Args:
 
 
 RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
+# the actor's inputs: everything but the time, so that the learned rule is stationary like
+# every baseline's and does not depend on the episode length it was trained with
+ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fraction"]
 
 
 class ObsScale(nn.Module):
-    """log1p on the windowed rates, which span orders of magnitude; the rest is in [0, 1]."""
+    """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
+    then the columns in ``keep`` (all of them by default)."""
+
+    def __init__(self, keep: list[int] | None = None) -> None:
+        super().__init__()
+        self.keep = keep
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = obs.clone()
         out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS])
-        return out
+        return out if self.keep is None else out[..., self.keep]
 
 
 def build_modules(N: int, args: Args):
     torch.manual_seed(args.seed)
-    actor_net = nn.Sequential(ObsScale(), MultiAgentMLP(
-        n_agent_inputs=OBS_DIM, n_agent_outputs=2, n_agents=N, centralised=False,
-        share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh))
+    policy_mlp = MultiAgentMLP(
+        n_agent_inputs=len(ACTOR_COLUMNS), n_agent_outputs=2, n_agents=N, centralised=False,
+        share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
+    # start from a rule that rarely switches: a uniform one throws the swarm into PL_dagger
+    # half of the steps, which teaches nothing about the states that matter
+    with torch.no_grad():
+        last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
+        policy_mlp.params[last].copy_(torch.tensor([0.0, math.log(args.switch_prior / (1.0 - args.switch_prior))]))
+    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS), policy_mlp)
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=[("agents", "observation")],
                          out_keys=[("agents", "logits")]),
         in_keys=[("agents", "logits")], out_keys=[("agents", "action")],
         distribution_class=torch.distributions.Categorical, return_log_prob=True,
         log_prob_key=("agents", "action_log_prob"))
+    # MAPPO: one value of the whole swarm from every robot's observation (MultiAgentMLP
+    # computes it once and gives it to every agent); IPPO: each robot's own observation
     critic_net = nn.Sequential(ObsScale(), MultiAgentMLP(
         n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
         share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh))
@@ -122,19 +152,30 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
             parser.add_argument(flag, type=cast, default=f.default,
                                 help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
     args = Args(**vars(parser.parse_args(argv)))
-    for name in ("num_envs", "total_iters", "epochs", "minibatch", "hidden", "checkpoint_every"):
+    for name in ("num_envs", "total_iters", "epochs", "minibatch", "hidden", "checkpoint_every",
+                 "eval_runs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.eval_every < 0 or args.train_T < 0:
+        parser.error("--eval-every and --train-T must be >= 0")
+    if not 0 < args.switch_prior < 1:
+        parser.error("--switch-prior must be in (0, 1)")
     for name, low, high in (("gamma", 0, 1), ("lmbda", 0, 1), ("clip", 0, 1)):
         if not low < getattr(args, name) <= high:
             parser.error(f"--{name} must be in ({low}, {high}]")
     if not (args.lr > 0 and args.entropy >= 0):
         parser.error("--lr must be > 0 and --entropy >= 0")
     try:
-        make_config(args.preset, **_overrides(args.set))
+        _configs(args)
     except ValueError as err:
         parser.error(str(err))
     return args
+
+
+def _configs(args: Args):
+    """The config the policy is for (and evaluated on), and the training env's config."""
+    cfg = make_config(args.preset, **_overrides(args.set))
+    return cfg, (cfg.replace(T=args.train_T) if args.train_T else cfg)
 
 
 def _field_docs() -> dict[str, str]:
@@ -175,14 +216,13 @@ def _save(path: Path, payload: dict) -> None:
 
 
 def train(args: Args) -> list[dict]:
-    """Run (or resume) training; returns the log rows of this run's iterations."""
+    """Run (or resume) training; returns the log rows of every iteration so far."""
     out = Path(args.out)
-    cfg = make_config(args.preset, **_overrides(args.set))
-    env = SacrificeEnv(batch_size=args.num_envs, config=cfg)
+    cfg, train_cfg = _configs(args)
+    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg)
     actor, critic = build_modules(cfg.N, args)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
-                       entropy_coeff=args.entropy, normalize_advantage=False)
-    # no advantage normalisation across agents: the team reward is shared
+                       entropy_coeff=args.entropy, normalize_advantage=True)
     loss.set_keys(reward=("agents", "reward"), action=("agents", "action"),
                   sample_log_prob=("agents", "action_log_prob"),
                   value=("agents", "state_value"), done=("agents", "done"),
@@ -204,7 +244,11 @@ def train(args: Args) -> list[dict]:
     if start_iter >= args.total_iters:
         return rows
 
-    frames = args.num_envs * cfg.n_steps
+    frames = args.num_envs * train_cfg.n_steps
+    # the team reward per step is dt/T times the not-lost fraction; times the steps per
+    # episode it is the fraction itself, and times (1 - gamma) the discounted return is a
+    # weighted mean of it, in [0, 1], which suits the critic's output
+    reward_scale = train_cfg.n_steps * (1.0 - args.gamma)
     env.set_seed(args.seed)
     collector = Collector(env, actor, frames_per_batch=frames,
                           total_frames=frames * (args.total_iters - start_iter),
@@ -216,12 +260,15 @@ def train(args: Args) -> list[dict]:
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames), sampler=SamplerWithoutReplacement(),
                           batch_size=min(args.minibatch, frames))
     out.mkdir(parents=True, exist_ok=True)
+    logger = _tensorboard(out) if args.tensorboard else None
+    baseline = _baseline_row(cfg, args) if args.eval_every else {}
+    t_collect = time.perf_counter()
     for it, batch in enumerate(collector, start=start_iter):
         t0 = time.perf_counter()
-        # the team reward per step is dt/T times the not-lost fraction; scaled by the
-        # steps per episode it is the fraction itself, of order one
-        batch["next", "agents", "reward"] = batch["next", "agents", "reward"] * cfg.n_steps
-        productivity = batch["next", "agents", "reward"].mean().item()
+        collect_seconds = t0 - t_collect
+        productivity = batch["next", "agents", "reward"].mean().item() * train_cfg.n_steps
+        steady = batch["next", "agents", "reward"][:, frames // args.num_envs // 2:]
+        batch["next", "agents", "reward"] = batch["next", "agents", "reward"] * reward_scale
         with torch.no_grad():
             loss.value_estimator(batch, params=loss.critic_network_params,
                                  target_params=loss.target_critic_network_params)
@@ -242,30 +289,78 @@ def train(args: Args) -> list[dict]:
                     totals[k] += float(values[k].detach())
                 n_updates += 1
         collector.update_policy_weights_()
+        train_seconds = time.perf_counter() - t0
         row = {"iteration": it + 1, "frames": (it + 1) * frames, "productivity": productivity,
+               "steady_productivity": steady.mean().item() * train_cfg.n_steps,
                **{k: v / n_updates for k, v in totals.items()},
                "loss_before": loss_before, "loss_after": _batch_loss(loss, buffer),
-               "seconds": time.perf_counter() - t0}
+               "collect_fps": frames / collect_seconds, "train_fps": frames * args.epochs
+               / train_seconds, "seconds": collect_seconds + train_seconds}
+        if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
+            row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
         rows.append(row)
         print(json.dumps(row))
+        if logger is not None:
+            for k, v in row.items():
+                if k not in ("iteration", "frames") and v == v:
+                    logger.log_scalar(k, v, step=row["frames"])
         done = it + 1 == args.total_iters
         if (it + 1) % args.checkpoint_every == 0 or done:
             _save(ckpt_path, {"loss": loss.state_dict(), "optim": optim.state_dict(),
                               "env_rng": env._generator.get_state(),
                               "torch_rng": torch.get_rng_state(), "iteration": it + 1,
                               "log": rows, "args": dataclasses.asdict(args)})
-            lines = [",".join(rows[0])] + [",".join(f"{r[k]}" for k in rows[0]) for r in rows]
-            write_atomic(out / "log.csv", "\n".join(lines) + "\n")
+            write_atomic(out / "log.csv", _csv(rows))
         if done:
             break
+        t_collect = time.perf_counter()
     collector.shutdown()
     _save(out / "policy.pt", {"actor": actor.state_dict(), "args": dataclasses.asdict(args),
                               "config": dataclasses.asdict(cfg)})
     return rows
 
 
-# what may change between a run and its resumption: how far to go and how to checkpoint
-_RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out"}
+def _csv(rows: list[dict]) -> str:
+    """Rows with differing keys (evaluation ones come every few iterations) as one table."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    lines = [",".join(keys)] + [",".join(f"{r.get(k, '')}" for k in keys) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _tensorboard(out: Path):
+    from torchrl.record.loggers import TensorboardLogger
+
+    return TensorboardLogger(exp_name="tb", log_dir=str(out))
+
+
+def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
+    """Steady-state productivity of the current (stochastic) actor on full-length episodes
+    of the target config, through the same harness as every baseline; its own seed per
+    iteration so that it draws nothing from the training's generators."""
+    from .policy import ActorPolicy
+
+    result = evaluate(ActorPolicy(actor, cfg.N, name="learned"), cfg, args.eval_runs,
+                      seed=10_000 + iteration)
+    s = result.steady_summary
+    return {"eval_steady": s.mean, "eval_ci95": s.ci95}
+
+
+def _baseline_row(cfg, args: Args) -> dict:
+    """The adaptive rule's simulated steady state and the analytic optimum, for reference."""
+    from baselines import AdaptiveSwitching
+    from sacrifice_env.analytic import analytic_optimum
+
+    alpha = 0.01 if cfg.preset == "meanfield" else 1.0
+    adaptive = evaluate(AdaptiveSwitching(alpha=alpha), cfg, args.eval_runs, seed=10_000)
+    optimum = analytic_optimum(cfg.N, cfg.r_L, cfg.r_int, cfg.tau_p)
+    return {"adaptive_steady": adaptive.steady_summary.mean,
+            "optimum": float(optimum.productivity)}
+
+
+# what may change between a run and its resumption: how far to go, how to checkpoint and
+# log, and how often to evaluate (evaluation draws from its own generator only)
+_RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out", "tensorboard",
+                      "eval_every", "eval_runs"}
 
 
 def _check_resumable(saved: dict, args: Args) -> None:

@@ -12,30 +12,27 @@ from sacrifice_env import SwarmConfig
 from .mappo import Args, build_modules
 
 
-class LearnedPolicy(Policy):
-    """``LearnedPolicy("runs/mappo/policy.pt")``: the greedy action of a trained actor.
+class ActorPolicy(Policy):
+    """The actor of :func:`train.mappo.build_modules` as a :class:`baselines.Policy`.
 
-    The actor was trained for N robots; it acts on observations of that many robots."""
+    By default it samples its actions, as it did in training: a learned rule that switches
+    with a small probability per step (a rate) does not switch at all when made greedy.
+    ``greedy=True`` takes the most probable action instead."""
 
     reads_observation = True
 
-    def __init__(self, path: str | Path, greedy: bool = True) -> None:
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"policy file {str(path)!r} not found")
-        saved = torch.load(path, weights_only=False, map_location="cpu")
-        self.args = Args(**saved["args"])
-        self.N = saved["config"]["N"]
-        self.name = "mappo" if self.args.mappo else "ippo"
-        actor, _ = build_modules(self.N, self.args)
-        actor.load_state_dict(saved["actor"])
-        self._net = actor.module[0].module  # the logits network inside the actor
+    def __init__(self, actor, N: int, name: str = "learned", greedy: bool = False) -> None:
+        self.N = N
+        self.name = name
         self.greedy = greedy
+        self._net = actor.module[0].module  # the logits network inside the actor
         self._generator: torch.Generator | None = None
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
         if cfg.N != self.N:
             raise ValueError(f"this policy was trained for N={self.N} robots, the config has N={cfg.N}")
+        if not self.greedy and generator is None:
+            raise ValueError("a sampling policy needs the generator reset() is given")
         self._generator = generator
 
     @torch.no_grad()
@@ -43,8 +40,24 @@ class LearnedPolicy(Policy):
         if next(self._net.parameters()).device != obs.device:
             self._net.to(obs.device)
         logits = self._net(obs)
-        if self.greedy or self._generator is None:
+        if self.greedy:
             return logits.argmax(-1).bool()
         probs = torch.softmax(logits, -1)[..., 1]
         u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
         return u.to(obs.device) < probs
+
+
+class LearnedPolicy(ActorPolicy):
+    """``LearnedPolicy("results/policies/mappo_meanfield_rint1_seed0.pt")``: a trained actor
+    from its ``policy.pt``; named ``mappo`` or ``ippo`` after its training."""
+
+    def __init__(self, path: str | Path, greedy: bool = False) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"policy file {str(path)!r} not found")
+        saved = torch.load(path, weights_only=False, map_location="cpu")
+        self.args = Args(**saved["args"])
+        self.config = saved["config"]
+        actor, _ = build_modules(self.config["N"], self.args)
+        actor.load_state_dict(saved["actor"])
+        super().__init__(actor, self.config["N"], "mappo" if self.args.mappo else "ippo", greedy)

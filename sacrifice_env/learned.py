@@ -1,0 +1,197 @@
+"""The learned policies of ``results/policies/`` against the analytic optimum and the baselines.
+
+For each preset and r_int of the training sweep (``train.sweep``): the analytic optimum
+(and the family that attains it), eqs. 2, 6 and 7 for the optimal fixed configuration,
+individual switching and the adaptive rule, the same baselines simulated, and every
+trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS`` runs of the full-length
+episode (steady state: the last half). Learned policies act by sampling, as in training.
+The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
+95% interval; the per-seed means are kept as well, so the spread between seeds shows.
+
+Writes ``learned_<preset>.csv`` and ``fig4b_learned.png``; part of ``sacrifice reproduce``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import analytic
+from .config import make_config
+from .evaluate import Summary, evaluate
+from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
+
+EVAL_RUNS = 64
+EVAL_SEED = 7
+ALPHA = {"meanfield": 0.01, "paper_abm": 1.0}  # Fig. 4's alpha; Fig. 5c's alpha
+PRESETS = ("meanfield", "paper_abm")
+ALGOS = ("mappo", "ippo")
+
+
+def _grid() -> dict[str, tuple[float, ...]]:
+    from train.sweep import R_INT
+
+    return R_INT
+
+
+def _point(preset: str, r_int: float, policies: str) -> list[dict]:
+    """Every strategy at one (preset, r_int), in a worker process."""
+    import torch
+
+    from baselines import AdaptiveSwitching, IndividualSwitching, OptimalFixed
+    from train.policy import LearnedPolicy
+    from train.sweep import run_name
+
+    torch.set_num_threads(1)
+    cfg = make_config(preset, r_int=r_int)
+    opt = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+    base = {"preset": preset, "r_int": r_int, "optimum": float(opt.productivity),
+            "optimum_strategy": str(opt.strategy)}
+    analytic_values = {
+        "optimal_fixed": float(opt.by_strategy["fixed_integer"]),
+        "individual": float(opt.by_strategy["individual"]),
+        "adaptive": float(analytic.adaptive_productivity(cfg.N, cfg.r_L, r_int, cfg.tau_p,
+                                                         ALPHA[preset])),
+    }
+    rows = []
+    baselines = {"optimal_fixed": OptimalFixed(), "individual": IndividualSwitching(),
+                 "adaptive": AdaptiveSwitching(alpha=ALPHA[preset], rate="all")}
+    for name, policy in baselines.items():
+        steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
+        rows.append(_row(base, name, analytic_values[name], [steady], []))
+    for algo in ALGOS:
+        files = sorted(Path(policies).glob(run_name(algo, preset, r_int, 0).replace("seed0", "seed*") + ".pt"))
+        if not files:
+            continue
+        per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady for f in files]
+        rows.append(_row(base, algo, float("nan"), per_seed, [f.stem.rsplit("seed", 1)[1] for f in files]))
+    return rows
+
+
+def _row(base: dict, strategy: str, analytic_value: float, per_seed: list, seeds: list) -> dict:
+    pooled = Summary.of(np.concatenate(per_seed))
+    means = [float(np.mean(s)) for s in per_seed]
+    return {**base, "strategy": strategy, "analytic": analytic_value,
+            "sim_steady_mean": pooled.mean, "sim_steady_ci95": pooled.ci95,
+            "runs": sum(len(s) for s in per_seed), "training_seeds": " ".join(seeds),
+            "seed_means": " ".join(f"{m:.4f}" for m in means),
+            "sim_to_optimum": pooled.mean / base["optimum"]}
+
+
+def learned(out: Path, policies: Path | None = None) -> dict[str, list[dict]]:
+    """Evaluate every preset's grid; write the CSVs and the figure. Returns rows by preset."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    policies = Path(policies) if policies is not None else out / "policies"
+    grid = _grid()
+    points = [(p, r) for p in PRESETS for r in grid[p]]
+    context = multiprocessing.get_context("spawn")
+    workers = max(1, min(len(points), os.cpu_count() or 1))
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(_point, p, r, str(policies)) for p, r in points]
+        results = [f.result() for f in futures]
+    by_preset: dict[str, list[dict]] = {p: [] for p in PRESETS}
+    for (p, _), rows in zip(points, results):
+        by_preset[p] += rows
+    for p, rows in by_preset.items():
+        cfg = make_config(p)
+        prov = (f"sacrifice reproduce (learned policies): preset {p} (N={cfg.N}, T={cfg.T:g}, "
+                f"dt={cfg.dt:g}), r_int in {list(grid[p])}, {EVAL_RUNS} runs per policy, "
+                f"seed {EVAL_SEED}, steady state = last half; adaptive alpha={ALPHA[p]:g} "
+                f"(rate=all); policies from {policies}; commit {commit()}")
+        write_atomic(out / f"learned_{p}.csv", csv_text(rows, prov))
+    plot(out)
+    print(f"learned policies: {len(points)} points in {time.perf_counter() - start:.1f} s")
+    return by_preset
+
+
+def read(out: Path, preset: str) -> dict[tuple[float, str], dict]:
+    """``{(r_int, strategy): row}`` of ``learned_<preset>.csv``."""
+    return {(float(r["r_int"]), r["strategy"]): r for r in read_csv(out / f"learned_{preset}.csv")}
+
+
+def plot(out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    curve = np.geomspace(1e-2, 1e2, 200)
+    styles = {"adaptive": ("tab:green", "s"), "mappo": ("tab:red", "o"), "ippo": ("tab:purple", "^"),
+              "optimal_fixed": ("tab:blue", "D"), "individual": ("tab:orange", "v")}
+    for ax, preset in zip(axes, PRESETS):
+        table = read(out, preset)
+        cfg = make_config(preset)
+        opt = analytic.analytic_optimum(cfg.N, cfg.r_L, curve, cfg.tau_p)
+        ax.plot(curve, opt.productivity, "k-", lw=2, label="analytic optimum")
+        ax.plot(curve, opt.by_strategy["fixed"], "--", color="tab:blue", lw=1, label="optimal fixed (eq. 2-3)")
+        ax.plot(curve, opt.by_strategy["individual"], "--", color="tab:orange", lw=1,
+                label="individual (eq. 6)")
+        ax.plot(curve, analytic.adaptive_productivity(cfg.N, cfg.r_L, curve, cfg.tau_p, ALPHA[preset]),
+                "--", color="tab:green", lw=1, label=f"adaptive, eq. 7 (alpha={ALPHA[preset]:g})")
+        for strategy, (color, marker) in styles.items():
+            pts = sorted((r, row) for (r, s), row in table.items() if s == strategy)
+            if not pts:
+                continue
+            x = [r for r, _ in pts]
+            y = [float(row["sim_steady_mean"]) for _, row in pts]
+            e = [float(row["sim_steady_ci95"]) for _, row in pts]
+            label = {"mappo": "MAPPO (sim)", "ippo": "IPPO (sim)"}.get(strategy, f"{strategy} (sim)")
+            ax.errorbar(x, y, yerr=e, fmt=marker, color=color, ms=6 if strategy in ALGOS else 4,
+                        mfc="none" if strategy not in ALGOS else color, capsize=2, label=label)
+        ax.set_xscale("log")
+        ax.set_xlabel("interaction rate r_int (1/s)")
+        ax.set_ylabel("steady-state productivity <Pi>/N")
+        ax.set_title(f"{preset}: N={cfg.N}, tau_p={cfg.tau_p:g} s, {cfg.loss} loss")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper left")
+    save_figure(fig, out / "fig4b_learned.png")
+    plt.close(fig)
+
+
+def readme_section(out: Path) -> list[str]:
+    """Markdown: every strategy's steady state and the ratios learned / optimum and
+    learned / adaptive (simulated) at every point."""
+    lines = ["## Learned policies (MAPPO, IPPO) against the optimum and the adaptive rule", ""]
+    for preset in PRESETS:
+        if not (out / f"learned_{preset}.csv").exists():
+            continue
+        table = read(out, preset)
+
+        def cell(r, strategy):
+            row = table.get((r, strategy))
+            if row is None:
+                return "not trained"
+            return f"{float(row['sim_steady_mean']):.3f} ± {float(row['sim_steady_ci95']):.3f}"
+
+        def ratio(r, a, b):
+            ra, rb = table.get((r, a)), table.get((r, b))
+            if ra is None or rb is None:
+                return ""
+            return f"{float(ra['sim_steady_mean']) / float(rb['sim_steady_mean']):.3f}"
+
+        lines += [f"### `{preset}` (`learned_{preset}.csv`)", "",
+                  f"| r_int | optimum (family) | optimal fixed | individual | adaptive "
+                  f"(alpha={ALPHA[preset]:g}) | MAPPO | IPPO | MAPPO / optimum | MAPPO / adaptive "
+                  f"| IPPO / optimum | IPPO / adaptive |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in sorted({r for r, _ in table}):
+            top = table[(r, "adaptive")]
+            opt = float(top["optimum"])
+            learned_ratios = []
+            for algo in ALGOS:
+                row = table.get((r, algo))
+                learned_ratios += ["" if row is None else f"{float(row['sim_steady_mean']) / opt:.3f}",
+                                   ratio(r, algo, "adaptive")]
+            cells = [f"{r:g}", f"{opt:.3f} ({top['optimum_strategy']})"]
+            cells += [cell(r, s) for s in ("optimal_fixed", "individual", "adaptive", *ALGOS)]
+            lines.append("| " + " | ".join(cells + learned_ratios) + " |")
+        lines.append("")
+    return lines

@@ -1,0 +1,100 @@
+"""Train the learned policies of ``results/``: MAPPO and IPPO over r_int, several seeds.
+
+    .venv/bin/python -m train.sweep                      # everything (hours on 2 cores)
+    .venv/bin/python -m train.sweep --preset meanfield --algo mappo --seeds 0
+
+Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
+:data:`SETTINGS`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
+``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
+whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
+from its last checkpoint, so the command can be stopped and started again at any time.
+Evaluating the trained policies is part of ``sacrifice reproduce`` (``sacrifice_env.learned``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import time
+from pathlib import Path
+
+from sacrifice_env.outputs import write_atomic
+
+from .mappo import parse_args, train
+
+# The sweep grids. meanfield: Fig. 4's parameters, dense around the crossover between
+# individual switching and fixed PLs (r_int of about 0.7); paper_abm: around its default 10.
+R_INT = {
+    "meanfield": (0.01, 0.3, 0.5, 0.7, 1.0, 3.0, 100.0),
+    "paper_abm": (1.0, 3.0, 10.0, 30.0),
+}
+SEEDS = (0, 1, 2)
+ALGOS = ("mappo", "ippo")
+
+# Training settings per preset (train.mappo's flags). Short training episodes (the actor
+# never sees the time, so it transfers to the full T) and a long discount: the
+# re-localization penalty tau_p is 400 steps in meanfield and 500 in paper_abm (the
+# discount and the wide PPO clip are train.mappo's defaults).
+# Both are 32,000 frames (swarm-steps) an iteration; every run also evaluates itself on
+# full-length episodes every 10 iterations and logs to TensorBoard.
+SETTINGS = {
+    "meanfield": ["--train-T", "250", "--num-envs", "32", "--total-iters", "25"],
+    "paper_abm": ["--train-T", "40", "--num-envs", "16", "--total-iters", "25"],
+}
+COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard"]
+
+
+def run_name(algo: str, preset: str, r_int: float, seed: int) -> str:
+    return f"{algo}_{preset}_rint{r_int:g}_seed{seed}"
+
+
+def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
+                work: Path, extra: list[str] = ()) -> Path:
+    """Train one point (or resume it) and copy its policy into ``policies``."""
+    name = run_name(algo, preset, r_int, seed)
+    target = policies / f"{name}.pt"
+    if target.exists():
+        return target
+    out = work / name
+    argv = ["--preset", preset, "--set", f"r_int={r_int!r}", "--seed", str(seed),
+            "--out", str(out), *SETTINGS[preset], *COMMON, *extra]
+    if algo == "ippo":
+        argv.append("--no-mappo")
+    if (out / "checkpoint.pt").exists():
+        argv.append("--resume")
+    train(parse_args(argv))
+    write_atomic(policies / f"{name}.log.csv", (out / "log.csv").read_text())
+    tmp = policies / f".{name}.pt.tmp"
+    shutil.copyfile(out / "policy.pt", tmp)
+    tmp.replace(target)
+    return target
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m train.sweep", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", choices=sorted(R_INT), action="append",
+                        help="presets to train (repeatable; default all)")
+    parser.add_argument("--algo", choices=ALGOS, action="append",
+                        help="algorithms (repeatable; default both)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    parser.add_argument("--r-int", type=float, nargs="+", default=None,
+                        help="only these r_int values of the grid")
+    parser.add_argument("--policies", default="results/policies", help="where policies go")
+    parser.add_argument("--work", default="runs/sweep", help="checkpoints of the runs")
+    args = parser.parse_args(argv)
+    policies, work = Path(args.policies), Path(args.work)
+    policies.mkdir(parents=True, exist_ok=True)
+    points = [(a, p, r, s) for p in (args.preset or sorted(R_INT)) for s in args.seeds
+              for a in (args.algo or ALGOS) for r in R_INT[p]
+              if args.r_int is None or r in args.r_int]
+    if args.r_int is not None and not points:
+        parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
+    for i, (algo, preset, r_int, seed) in enumerate(points, 1):
+        start = time.perf_counter()
+        path = train_point(algo, preset, r_int, seed, policies, work)
+        print(f"[{i}/{len(points)}] {path} ({time.perf_counter() - start:.0f} s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
