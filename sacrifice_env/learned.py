@@ -126,6 +126,9 @@ def plot(out: Path) -> None:
     styles = {"adaptive": ("tab:green", "s"), "mappo": ("tab:red", "o"), "ippo": ("tab:purple", "^"),
               "optimal_fixed": ("tab:blue", "D"), "individual": ("tab:orange", "v")}
     for ax, preset in zip(axes, PRESETS):
+        if not (out / f"learned_{preset}.csv").exists():
+            ax.set_visible(False)
+            continue
         table = read(out, preset)
         cfg = make_config(preset)
         opt = analytic.analytic_optimum(cfg.N, cfg.r_L, curve, cfg.tau_p)
@@ -154,6 +157,24 @@ def plot(out: Path) -> None:
     axes[0].legend(fontsize=7, loc="upper left")
     save_figure(fig, out / "fig4b_learned.png")
     plt.close(fig)
+
+
+def training_costs(policies: Path) -> dict[str, dict]:
+    """Per algorithm and preset, from the committed training logs: runs, iterations, frames,
+    wall seconds per run (collection + update, evaluation excluded) and median frames/s."""
+    costs: dict[str, dict] = {}
+    for log in sorted(Path(policies).glob("*.log.csv")):
+        algo, preset = log.name.split("_rint")[0].split("_", 1)
+        rows = read_csv(log)
+        entry = costs.setdefault(f"{algo} {preset}", {"runs": 0, "seconds": [], "collect": [],
+                                                      "train": [], "iters": 0, "frames": 0})
+        entry["runs"] += 1
+        entry["iters"] = len(rows)
+        entry["frames"] = int(rows[-1]["frames"])
+        entry["seconds"].append(sum(float(r["seconds"]) for r in rows))
+        entry["collect"] += [float(r["collect_fps"]) for r in rows]
+        entry["train"] += [float(r["train_fps"]) for r in rows]
+    return costs
 
 
 def readme_section(out: Path) -> list[str]:
@@ -193,5 +214,18 @@ def readme_section(out: Path) -> list[str]:
             cells = [f"{r:g}", f"{opt:.3f} ({top['optimum_strategy']})"]
             cells += [cell(r, s) for s in ("optimal_fixed", "individual", "adaptive", *ALGOS)]
             lines.append("| " + " | ".join(cells + learned_ratios) + " |")
+        lines.append("")
+    costs = training_costs(out / "policies")
+    if costs:
+        lines += ["Training cost, from the logs in `policies/` (collection + update; the periodic "
+                  "evaluations excluded), each run on one thread, two runs at a time on the "
+                  "2-core machine:", "",
+                  "| runs | iterations x frames | wall time per run, median (min-max) | "
+                  "collection frames/s | update frames/s (x 4 epochs) |", "|---|---|---|---|---|"]
+        for name, c in costs.items():
+            sec = np.array(c["seconds"])
+            lines.append(f"| {c['runs']} {name} | {c['iters']} x {c['frames'] // c['iters']:,} | "
+                         f"{np.median(sec):.0f} s ({sec.min():.0f}-{sec.max():.0f}) | "
+                         f"{np.median(c['collect']):,.0f} | {np.median(c['train']):,.0f} |")
         lines.append("")
     return lines

@@ -7,6 +7,9 @@
   smart collaboration, and collaborative switching with the adaptive rule (alpha=1) from
   each initial configuration: ``fig5_sim.csv``, ``fig5a.png``, ``fig5b.png``, ``fig5c.png``.
 - The default comparison (``sacrifice compare``): ``compare_meanfield_rint1.{csv,png}``.
+- The learned policies committed under ``results/policies/`` (trained by ``train.sweep``,
+  which is not part of this command), evaluated against the optimum and the baselines:
+  ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``.
 - ``README.md``: what each figure shows and the paper-vs-project table, with numbers.
 """
 
@@ -303,6 +306,11 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "with the analytic adaptive curve (eq. 7, r_MS = 1/r_int) |",
         "| `compare_meanfield_rint1.{csv,png}` | `sacrifice compare` at Fig. 4's parameters and "
         "r_int=1/s: analytic optimum and the baselines, analytic and simulated (steady state) |",
+        "| `policies/` | the trained MAPPO and IPPO actors (`<algo>_<preset>_rint<r>_seed<s>.pt`) and "
+        "their training logs (`.log.csv`), made by `python -m train.sweep` |",
+        "| `learned_meanfield.csv`, `learned_paper_abm.csv`, `fig4b_learned.png` | every learned "
+        "policy and baseline simulated over the sweep's r_int (steady state, 64 runs per policy), "
+        "with the analytic curves: Fig. 4b with the learned points on it |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -330,6 +338,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         ratio = "" if r["sim_to_optimum"] == "nan" else f"{float(r['sim_to_optimum']):.3f}"
         lines.append(f"| {r['strategy']} | {float(r['analytic']):.4f} | {sim} | "
                      f"{float(r['analytic_to_optimum']):.3f} | {ratio} |")
+    from .learned import readme_section
+
+    lines += [""] + readme_section(out)
     lines += ["", f"Built at commit {commit()}; timings on the machine that built it: "
               + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
@@ -353,6 +364,12 @@ def reproduce(out: Path, quick: bool = False) -> None:
     rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=True)
     write_outputs(rows, cfg, args, out)
     timings["comparison"] = time.perf_counter() - start
+    if list((out / "policies").glob("*.pt")):
+        from .learned import learned
+
+        start = time.perf_counter()
+        learned(out)
+        timings["learned policies"] = time.perf_counter() - start
     write_readme(out, timings)
     total = sum(timings.values())
     print(f"rebuilt {out} in {total:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")")

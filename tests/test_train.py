@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from baselines import Policy
-from sacrifice_env import make_config
+from sacrifice_env import OBS_FIELDS, make_config
 from sacrifice_env.evaluate import evaluate
+from train.mappo import TIMING_KEYS
 from train.mappo import main as train_main
 from train.mappo import parse_args, train
 from train.policy import LearnedPolicy
@@ -50,22 +52,91 @@ def test_smoke_training_lowers_the_loss_and_beats_a_random_policy(trained):
 
 
 def test_resume_gives_the_same_numbers_as_an_uninterrupted_run(tmp_path):
-    args = EASY + ["--set", "T=1.0", "--checkpoint-every", "2"]
+    # periodic evaluation on: it must draw nothing from the training's generators
+    args = EASY + ["--set", "T=1.0", "--checkpoint-every", "2", "--eval-every", "1",
+                   "--eval-runs", "2"]
     whole = train(parse_args(args + ["--total-iters", "4", "--out", str(tmp_path / "a")]))
     train(parse_args(args + ["--total-iters", "2", "--out", str(tmp_path / "b")]))
     resumed = train(parse_args(args + ["--total-iters", "4", "--out", str(tmp_path / "b"),
                                        "--resume"]))
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]  # noqa: E731
     assert strip(resumed) == strip(whole)
     a = torch.load(tmp_path / "a" / "policy.pt", weights_only=False)["actor"]
     b = torch.load(tmp_path / "b" / "policy.pt", weights_only=False)["actor"]
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_ippo_runs_and_names_itself(tmp_path):
+def test_ippo_runs_names_itself_and_logs_to_tensorboard(tmp_path):
     train(parse_args(EASY + ["--set", "T=0.5", "--no-mappo", "--total-iters", "1",
-                             "--out", str(tmp_path)]))
+                             "--tensorboard", "--out", str(tmp_path)]))
     assert LearnedPolicy(tmp_path / "policy.pt").name == "ippo"
+    assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+
+
+def test_periodic_evaluation_logs_the_policy_and_its_references(tmp_path):
+    rows = train(parse_args(EASY + ["--set", "T=0.5", "--total-iters", "3", "--eval-every", "2",
+                                    "--eval-runs", "3", "--out", str(tmp_path)]))
+    assert ["eval_steady" in r for r in rows] == [False, True, True]  # every 2nd and the last
+    assert 0 <= rows[1]["eval_steady"] <= 1 and rows[1]["eval_ci95"] >= 0
+    cfg = make_config("paper_abm", T=0.5, N=6)
+    from sacrifice_env.analytic import analytic_optimum
+
+    assert rows[1]["optimum"] == float(analytic_optimum(6, cfg.r_L, cfg.r_int, cfg.tau_p).productivity)
+    header = (tmp_path / "log.csv").read_text().splitlines()[0].split(",")
+    assert {"eval_steady", "adaptive_steady", "collect_fps", "train_fps"} <= set(header)
+
+
+def test_training_on_short_episodes_keeps_the_target_config(tmp_path):
+    train(parse_args(EASY + ["--set", "T=2.0", "--train-T", "0.5", "--total-iters", "1",
+                             "--out", str(tmp_path)]))
+    saved = torch.load(tmp_path / "policy.pt", weights_only=False)
+    assert saved["config"]["T"] == 2.0 and saved["args"]["train_T"] == 0.5
+
+
+def test_the_actor_ignores_the_time_and_starts_out_rarely_switching(trained):
+    out, _ = trained
+    policy = LearnedPolicy(out / "policy.pt")
+    obs = torch.rand(5, 6, len(OBS_FIELDS))
+    later = obs.clone()
+    later[..., OBS_FIELDS.index("time_fraction")] = 1 - later[..., OBS_FIELDS.index("time_fraction")]
+    assert torch.equal(policy._net(obs), policy._net(later))
+    from train.mappo import Args, build_modules
+
+    actor, _ = build_modules(6, Args(switch_prior=0.02))
+    probs = torch.softmax(actor.module[0].module(obs), -1)[..., 1]
+    assert torch.allclose(probs, torch.full_like(probs, 0.02), rtol=0.5)  # near the prior
+
+
+def test_learned_policy_samples_by_default_and_can_be_greedy(trained):
+    out, _ = trained
+    sampling, greedy = LearnedPolicy(out / "policy.pt"), LearnedPolicy(out / "policy.pt", greedy=True)
+    cfg = make_config("paper_abm", T=4.0, N=6)
+    obs = torch.rand(4000, 6, len(OBS_FIELDS))
+    sampling.reset(cfg, 2)
+    with pytest.raises(RuntimeError, match="generator"):
+        sampling.act(obs)
+    probs = torch.softmax(sampling._net(obs), -1)[..., 1]
+    sampling.reset(cfg, 4000, torch.Generator().manual_seed(0))
+    greedy.reset(cfg, 4000)
+    drawn = sampling.act(obs).double().mean()
+    # the sampled switch rate matches the actor's mean probability within 5 standard errors
+    assert abs(drawn - probs.double().mean()) < 5 * (0.25 / probs.numel()) ** 0.5
+    assert torch.equal(greedy.act(obs), probs > 0.5)
+
+
+def test_sweep_point_trains_once_and_copies_its_policy_and_log(tmp_path):
+    from train.sweep import run_name, train_point
+
+    fast = ["--set", "T=5.0", "--train-T", "2.5", "--num-envs", "2", "--total-iters", "1",
+            "--eval-runs", "2"]
+    path = train_point("ippo", "meanfield", 0.3, 4, tmp_path / "pol", tmp_path / "work", fast)
+    assert path == tmp_path / "pol" / f"{run_name('ippo', 'meanfield', 0.3, 4)}.pt"
+    assert path.name == "ippo_meanfield_rint0.3_seed4.pt"
+    assert LearnedPolicy(path).name == "ippo"
+    assert path.with_suffix(".log.csv").read_text().count("\n") == 2
+    stamp = path.stat().st_mtime_ns
+    assert train_point("ippo", "meanfield", 0.3, 4, tmp_path / "pol", tmp_path / "work", fast) == path
+    assert path.stat().st_mtime_ns == stamp  # already trained: skipped
 
 
 def test_learned_policy_checks_its_robot_count(trained):
@@ -110,3 +181,34 @@ def test_training_config_errors_are_usage_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:
         train_main(argv)
     assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypatch):
+    from sacrifice_env import learned
+    from sacrifice_env.analytic import analytic_optimum
+    from sacrifice_env.outputs import csv_text
+    from train.sweep import train_point
+
+    fast = ["--set", "T=5.0", "--train-T", "2.5", "--num-envs", "2", "--total-iters", "1",
+            "--eval-runs", "2"]
+    for seed in (0, 1):
+        train_point("mappo", "meanfield", 0.3, seed, tmp_path / "policies", tmp_path / "w", fast)
+    monkeypatch.setattr(learned, "EVAL_RUNS", 3)
+    rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"))
+    by = {r["strategy"]: r for r in rows}
+    assert set(by) == {"optimal_fixed", "individual", "adaptive", "mappo"}  # no IPPO trained
+    opt = float(analytic_optimum(30, 0.04, 0.3, 100.0).productivity)
+    assert all(r["optimum"] == opt for r in rows)
+    mappo = by["mappo"]
+    assert mappo["runs"] == 6 and mappo["training_seeds"] == "0 1"
+    seed_means = [float(x) for x in mappo["seed_means"].split()]
+    assert abs(np.mean(seed_means) - mappo["sim_steady_mean"]) < 1e-4  # equal runs per seed
+    assert mappo["sim_to_optimum"] == mappo["sim_steady_mean"] / opt
+    (tmp_path / "learned_meanfield.csv").write_text(csv_text(rows, "test"))
+    learned.plot(tmp_path)
+    assert (tmp_path / "fig4b_learned.png").stat().st_size > 10_000
+    text = "\n".join(learned.readme_section(tmp_path))
+    expected = f"{mappo['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f}"
+    assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
+    assert "not trained" in text  # IPPO
+    assert "2 mappo meanfield | 1 x 20" in text  # the training-cost table, from the logs

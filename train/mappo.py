@@ -87,6 +87,8 @@ class Args:
     """continue from out/checkpoint.pt"""
 
 
+# log columns that measure the machine, not the training (they differ between reruns)
+TIMING_KEYS = ("collect_fps", "train_fps", "seconds")
 RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
 # the actor's inputs: everything but the time, so that the learned rule is stationary like
 # every baseline's and does not depend on the episode length it was trained with

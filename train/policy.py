@@ -31,8 +31,6 @@ class ActorPolicy(Policy):
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
         if cfg.N != self.N:
             raise ValueError(f"this policy was trained for N={self.N} robots, the config has N={cfg.N}")
-        if not self.greedy and generator is None:
-            raise ValueError("a sampling policy needs the generator reset() is given")
         self._generator = generator
 
     @torch.no_grad()
@@ -42,6 +40,8 @@ class ActorPolicy(Policy):
         logits = self._net(obs)
         if self.greedy:
             return logits.argmax(-1).bool()
+        if self._generator is None:
+            raise RuntimeError("a sampling policy acts only after reset(cfg, B, generator)")
         probs = torch.softmax(logits, -1)[..., 1]
         u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
         return u.to(obs.device) < probs
