@@ -19,6 +19,7 @@ import io
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,7 +119,8 @@ def build_modules(N: int, args: Args):
     # half of the steps, which teaches nothing about the states that matter
     with torch.no_grad():
         last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
-        policy_mlp.params[last].copy_(torch.tensor([0.0, math.log(args.switch_prior / (1.0 - args.switch_prior))]))
+        logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
+        policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
     actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS), policy_mlp)
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=[("agents", "observation")],
@@ -162,7 +164,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         parser.error("--eval-every and --train-T must be >= 0")
     if not 0 < args.switch_prior < 1:
         parser.error("--switch-prior must be in (0, 1)")
-    for name, low, high in (("gamma", 0, 1), ("lmbda", 0, 1), ("clip", 0, 1)):
+    # gamma < 1: the reward is scaled by (1 - gamma) so that values stay in [0, 1]
+    if not 0 < args.gamma < 1:
+        parser.error("--gamma must be in (0, 1)")
+    for name, low, high in (("lmbda", 0, 1), ("clip", 0, 1)):
         if not low < getattr(args, name) <= high:
             parser.error(f"--{name} must be in ({low}, {high}]")
     if not (args.lr > 0 and args.entropy >= 0):
@@ -225,6 +230,10 @@ def train(args: Args) -> list[dict]:
     actor, critic = build_modules(cfg.N, args)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy, normalize_advantage=True)
+    # the advantages are normalised over robots as well as frames, on purpose: the robots
+    # share one team reward and one actor; TorchRL warns about that on every update
+    warnings.filterwarnings("ignore", message="You requested advantage normalization",
+                            category=UserWarning)
     loss.set_keys(reward=("agents", "reward"), action=("agents", "action"),
                   sample_log_prob=("agents", "action_log_prob"),
                   value=("agents", "state_value"), done=("agents", "done"),
