@@ -161,6 +161,7 @@ def mappo_fps(env, continuous: bool, frames: int, repeats: int, epochs: int = 4,
         MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=N, centralised=True,
                       share_params=True, depth=2, num_cells=64, activation_class=nn.Tanh),
         in_keys=[("agents", "observation")], out_keys=[("agents", "state_value")])
+    actor, critic = actor.to(env.device), critic.to(env.device)  # networks where the env is
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2,
                        entropy_coeff=0.001, normalize_advantage=True)
     loss.set_keys(reward=("agents", "reward"), action=("agents", "action"),
