@@ -13,6 +13,7 @@ Writes ``learned_<preset>.csv`` and ``fig4b_learned.png``; part of ``sacrifice r
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -24,6 +25,17 @@ from .config import make_config
 from .evaluate import Summary, evaluate
 from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
+NOTES = {
+    "meanfield": "Steady state (last half of T = 1000 s, 64 runs per policy; MAPPO pools 3 "
+    "training seeds, so 192 runs). The simulated adaptive rule uses each robot's own windowed "
+    "rate, about 2 r_int / N, so at alpha = 0.01 it switches about 15 times faster than eq. 7's "
+    "r_MS = alpha / r_int and sits near individual switching below the crossover; the "
+    "\"adaptive eq. 7\" ratio compares with the paper's analytic scheme.",
+    "paper_abm": "Steady state (last half of T = 200 s, 64 runs per policy, one training seed). "
+    "The mean-field optimum assumes memoryless loss and basic collaboration; `paper_abm` has "
+    "deterministic loss and smart collaboration, so simulated strategies can beat it (optimal "
+    "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here.",
+}
 EVAL_RUNS = 64
 EVAL_SEED = 7
 ALPHA = {"meanfield": 0.01, "paper_abm": 1.0}  # Fig. 4's alpha; Fig. 5c's alpha
@@ -151,7 +163,8 @@ def plot(out: Path) -> None:
         ax.set_xscale("log")
         ax.set_xlabel("interaction rate r_int (1/s)")
         ax.set_ylabel("steady-state productivity <Pi>/N")
-        ax.set_title(f"{preset}: N={cfg.N}, tau_p={cfg.tau_p:g} s, {cfg.loss} loss")
+        ax.set_title(f"{preset}: N={cfg.N}, tau_p={cfg.tau_p:g} s, {cfg.loss} loss\n"
+                     "(lines: mean-field model at its rates; points: simulated)", fontsize=10)
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="upper left")
@@ -200,20 +213,27 @@ def readme_section(out: Path) -> list[str]:
 
         lines += [f"### `{preset}` (`learned_{preset}.csv`)", "",
                   f"| r_int | optimum (family) | optimal fixed | individual | adaptive "
-                  f"(alpha={ALPHA[preset]:g}) | MAPPO | IPPO | MAPPO / optimum | MAPPO / adaptive "
-                  f"| IPPO / optimum | IPPO / adaptive |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  f"(alpha={ALPHA[preset]:g}) | MAPPO | IPPO | MAPPO / optimum | MAPPO / adaptive sim "
+                  f"| MAPPO / adaptive eq. 7 | MAPPO / best sim baseline | IPPO / optimum "
+                  f"| IPPO / adaptive sim |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted({r for r, _ in table}):
             top = table[(r, "adaptive")]
             opt = float(top["optimum"])
-            learned_ratios = []
+            best = max(float(table[(r, b)]["sim_steady_mean"])
+                       for b in ("optimal_fixed", "individual", "adaptive"))
+            ratios = []
             for algo in ALGOS:
                 row = table.get((r, algo))
-                learned_ratios += ["" if row is None else f"{float(row['sim_steady_mean']) / opt:.3f}",
-                                   ratio(r, algo, "adaptive")]
+                mean = math.nan if row is None else float(row["sim_steady_mean"])
+                ratios += [f"{mean / opt:.3f}", ratio(r, algo, "adaptive")]
+                if algo == "mappo":
+                    ratios += [f"{mean / float(top['analytic']):.3f}", f"{mean / best:.3f}"]
             cells = [f"{r:g}", f"{opt:.3f} ({top['optimum_strategy']})"]
             cells += [cell(r, s) for s in ("optimal_fixed", "individual", "adaptive", *ALGOS)]
-            lines.append("| " + " | ".join(cells + learned_ratios) + " |")
+            lines.append("| " + " | ".join(cells + ratios).replace("nan", "") + " |")
+        lines.append("")
+        lines.append(NOTES[preset])
         lines.append("")
     costs = training_costs(out / "policies")
     if costs:
