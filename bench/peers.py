@@ -219,7 +219,10 @@ def training_vmas(N: int, envs: int, frames: int, repeats: int) -> tuple[float, 
 
 
 # --- the table -----------------------------------------------------------------------------
-def run(repeats: int, quick: bool) -> None:
+SECTIONS = ("pettingzoo", "batched", "training")
+
+
+def run(repeats: int, quick: bool, only: tuple[str, ...] = SECTIONS, batched_n=(4, 30)) -> None:
     s = 0.25 if quick else 1.0
     versions = ", ".join(f"{p} {version(p)}" for p in
                          ("torch", "torchrl", "tensordict", "pettingzoo", "numpy", "mpe2", "vmas"))
@@ -241,16 +244,18 @@ def run(repeats: int, quick: bool) -> None:
         print(f"| {what} | {N} | {B} | {ours:,.0f} | {ours * N:,.0f} | {peer_name} | "
               + " | ".join(peer_cells) + f" | {ratio} |", flush=True)
 
-    for N in (3, 10, 30):
+    for N in (3, 10, 30) if "pettingzoo" in only else ():
         ours = pettingzoo_ours(N, int(4000 * s), repeats)
         peer = pettingzoo_mpe(N, int(4000 * s), repeats) if N in (3, 10) else None
         line("PettingZoo parallel", N, 1, ours, "MPE2 simple_spread_v4" if peer else "", peer)
-    for N in (4, 30):
+    for N in batched_n if "batched" in only else ():
         for B in (1, 1024, 8192):
             steps = max(10, int({1: 2000, 1024: 200, 8192: 40}[B] * s))
             ours = batched_ours(N, B, steps, repeats) / (B * N)
             peer = batched_vmas(N, B, steps, repeats) / (B * N)
             line("batched core (CPU)", N, B, ours * B, "VMAS dispersion", peer * B)
+    if "training" not in only:
+        return
     print()
     envs, frames = 32, int(32 * 250 * s)
     print(f"MAPPO iteration: {envs} parallel envs, {frames} frames per batch, 4 epochs, "
@@ -275,11 +280,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure (median)")
     parser.add_argument("--quick", action="store_true", help="a quarter of the steps")
     parser.add_argument("--markdown", type=Path, help="also write the output to this file")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+                        help="run only these comparisons")
+    parser.add_argument("--batched-n", type=int, nargs="+", default=[4, 30],
+                        help="robot counts of the batched comparison")
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     if args.markdown is None:
-        run(args.repeats, args.quick)
+        run(args.repeats, args.quick, tuple(args.only), tuple(args.batched_n))
         return
     buf = io.StringIO()
 
@@ -292,7 +301,7 @@ def main() -> None:
             sys.__stdout__.flush()
 
     with redirect_stdout(Tee()):
-        run(args.repeats, args.quick)
+        run(args.repeats, args.quick, tuple(args.only), tuple(args.batched_n))
     command = "python bench/peers.py " + " ".join(sys.argv[1:])
     write_atomic(args.markdown,
                  f"# Performance side by side\n\nMade by `{command}`.\n\n" + buf.getvalue())

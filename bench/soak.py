@@ -153,6 +153,7 @@ def main() -> int:
               + ", ".join(f"{k} {v:,.0f}" for k, v in rate.items())
               + f"; resident memory {mib[0]:.1f} MiB after warm-up, {min(mib):.1f}-{max(mib):.1f} "
               f"MiB over {len(mib)} checkpoints, drift {drift:.2%} (limit {MEMORY_TOLERANCE:.0%})")
+        print(f"{label}: resident MiB per checkpoint: " + " ".join(f"{m:.1f}" for m in mib))
         if drift > MEMORY_TOLERANCE:
             print(f"{label}: FAILED: resident memory drifted {drift:.2%}")
             failed = True
