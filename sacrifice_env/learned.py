@@ -75,11 +75,14 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
         steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
         rows.append(_row(base, name, analytic_values[name], [steady], []))
     for algo in ALGOS:
-        files = sorted(Path(policies).glob(run_name(algo, preset, r_int, 0).replace("seed0", "seed*") + ".pt"))
+        prefix = run_name(algo, preset, r_int, 0).removesuffix("0")  # ..._seed
+        files = sorted(Path(policies).glob(prefix + "*.pt"))
         if not files:
             continue
-        per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady for f in files]
-        rows.append(_row(base, algo, float("nan"), per_seed, [f.stem.rsplit("seed", 1)[1] for f in files]))
+        per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady
+                    for f in files]
+        seeds = [f.stem.removeprefix(prefix) for f in files]
+        rows.append(_row(base, algo, float("nan"), per_seed, seeds))
     return rows
 
 
