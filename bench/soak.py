@@ -134,9 +134,10 @@ def main() -> int:
     parser.add_argument("--env-steps", type=int, default=10**5)
     parser.add_argument("--B", type=int, default=16, help="swarms in the batched core")
     args = parser.parse_args()
-    for name in ("core_steps", "env_steps", "B"):
-        if getattr(args, name) < CHECKPOINTS and name != "B" or getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= {CHECKPOINTS if name != 'B' else 1}")
+    for flag, value, low in (("--core-steps", args.core_steps, CHECKPOINTS),
+                             ("--env-steps", args.env_steps, CHECKPOINTS), ("--B", args.B, 1)):
+        if value < low:
+            parser.error(f"{flag} must be >= {low}")
     failed = False
     for label, run in (("batched core", lambda: soak_core(args.core_steps, args.B)),
                        ("PettingZoo env", lambda: soak_env(args.env_steps))):

@@ -14,6 +14,7 @@ the same numbers as a run that was never interrupted.
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import io
 import json
@@ -333,9 +334,12 @@ def train(args: Args) -> list[dict]:
 
 def _csv(rows: list[dict]) -> str:
     """Rows with differing keys (evaluation ones come every few iterations) as one table."""
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    lines = [",".join(keys)] + [",".join(f"{r.get(k, '')}" for k in keys) for r in rows]
-    return "\n".join(lines) + "\n"
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)),
+                            restval="", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
 
 
 def _tensorboard(out: Path):
