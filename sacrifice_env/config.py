@@ -13,14 +13,17 @@ lost threshold) are properties, so they can never disagree with the fields.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
+from pathlib import Path
 from typing import Any
 
-LOSS_MODELS = ("deterministic", "poisson")
-INTERACTION_MODELS = ("periodic", "poisson")
+LOSS_MODELS = ("deterministic", "poisson", "drift")
+INTERACTION_MODELS = ("periodic", "poisson", "spatial")
+PLACEMENTS = ("random", "identity")
 COLLABORATIONS = ("basic", "smart")
 PL_DAGGER_DURATIONS = ("deterministic", "exponential")
 REWARDS = ("team", "individual")
@@ -68,6 +71,28 @@ class SwarmConfig:
     """Robots that start as PL: a count (robots 0..n-1) or a tuple of robot indices."""
     reward: str = "team"
     """"team": every robot gets the swarm's productivity; "individual": its own."""
+    # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
+    # interactions, which replay the robots' trajectories on a cylinder
+    trajectories: str | None = None
+    """Trajectory dataset: a built-in name ("cylinder10", "formation3") or the path of a
+    file in the format of :mod:`sacrifice_env.trajectories`. Needs N robots and the step dt."""
+    placement: str = "random"
+    """Where each run puts the trajectories: "random" rotates each robot's trajectory about
+    the cylinder's axis by a uniform angle and shifts it along the axis by a uniform amount
+    that keeps it on the cylinder, drawn at every reset (paper section 6.2); "identity"
+    replays them as recorded."""
+    sensor_height: float = 0.03
+    """Height of a robot's sensor above the surface, metres (line of sight runs between
+    sensors and must not cut through the cylinder)."""
+    sensing_range: float = 0.5
+    """Longest distance between two sensors at which robots can detect each other, metres."""
+    body_radius: float = 0.01
+    """Radius of the sphere around a robot's sensor that blocks others' line of sight, metres."""
+    detection_rate: float = 2.0
+    """Rate at which a pair in line of sight interacts, 1/s (at most one event per step)."""
+    comm_off: tuple[tuple[float, float], ...] = ()
+    """Communication breaks: (start, end) windows in seconds during which nobody interacts
+    (paper section 6.1 switches communication off at 50 s)."""
     preset: str | None = None
     """Name of the preset this config started from (a record; it changes nothing)."""
 
@@ -106,6 +131,7 @@ class SwarmConfig:
                 )
         self._check_initial_pl()
         _check_choice(self, "reward", REWARDS)
+        self._check_spatial()
         if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"preset={self.preset!r} unknown; valid presets: {sorted(PRESETS)}")
 
@@ -138,6 +164,56 @@ class SwarmConfig:
             object.__setattr__(self, "initial_pl", tuple(sorted(int(i) for i in indices)))
         else:
             _check_int(self, "initial_pl", low=0, high=self.N)
+
+    def _check_spatial(self) -> None:
+        _check_choice(self, "placement", PLACEMENTS)
+        _check_real(self, "sensor_height", low=0.0, low_open=True)
+        _check_real(self, "sensing_range", low=0.0, low_open=True)
+        _check_real(self, "body_radius", low=0.0)
+        _check_real(self, "detection_rate", low=0.0)
+        windows = self.comm_off
+        if isinstance(windows, str) or not isinstance(windows, Sequence):
+            raise ValueError(f"comm_off={windows!r}: must be a sequence of (start, end) pairs")
+        checked = []
+        for w in windows:
+            ok = isinstance(w, Sequence) and not isinstance(w, str) and len(w) == 2
+            ok = ok and all(_is_real(v) and not math.isnan(v) for v in w)
+            if not ok or not 0 <= w[0] < w[1]:
+                raise ValueError(
+                    f"comm_off window {w!r} out of range: must be (start, end) seconds with "
+                    "0 <= start < end (end may be inf)"
+                )
+            checked.append((float(w[0]), float(w[1])))
+        object.__setattr__(self, "comm_off", tuple(checked))
+        spatial = self.loss == "drift" or self.interactions == "spatial"
+        if not spatial:
+            return
+        if self.trajectories is None:
+            raise ValueError(
+                f"trajectories=None: loss={self.loss!r} / interactions={self.interactions!r} "
+                "replay a trajectory dataset; give a built-in name or a file path"
+            )
+        data = self.trajectory_data
+        if data.N != self.N:
+            raise ValueError(f"N={self.N} out of range: the trajectories hold {data.N} robots")
+        if abs(data.dt - self.dt) > 1e-9 * self.dt:
+            raise ValueError(f"dt={self.dt!r} out of range: the trajectories' step is {data.dt!r}")
+        if self.n_steps + 1 > data.n_samples:
+            raise ValueError(
+                f"T={self.T!r} out of range: the trajectories last {data.duration!r} s"
+            )
+
+    @property
+    def trajectory_data(self):
+        """The :class:`~sacrifice_env.trajectories.TrajectoryData` of ``trajectories``."""
+        if self.trajectories is None:
+            raise ValueError("this config has no trajectories")
+        return _trajectory_data(self.trajectories)
+
+    @property
+    def spatial(self) -> bool:
+        """True when the config replays trajectories (drift loss or spatial interactions)."""
+        return self.loss == "drift" or self.interactions == "spatial"
 
     # --- derived quantities -------------------------------------------------------------
     @property
@@ -236,6 +312,38 @@ PRESETS: dict[str, dict[str, Any]] = {
         tau_p=10.0,
         pl_dagger="deterministic",
     ),
+    # Paper section 6.2: ten robots random-walking on a cylinder, replayed with random
+    # rotations and shifts of their trajectories; tau_window = 2 tau_p. Collaboration is
+    # smart: the paper's PLs correct every dead reckoner they see.
+    "cylinder10": dict(
+        N=10,
+        dt=0.1,
+        T=200.0,
+        dp0=1.0,
+        loss="drift",
+        interactions="spatial",
+        collaboration="smart",
+        tau_p=20.0,
+        pl_dagger="deterministic",
+        trajectories="cylinder10",
+        placement="random",
+    ),
+    # Paper section 6.1: one trajectory copied at 5 and 10 mm along the axis, the middle
+    # robot the only one that sees both others; starts [DR, PL, DR].
+    "formation3": dict(
+        N=3,
+        dt=0.1,
+        T=200.0,
+        dp0=(1.0, 1.3, 1.5),
+        loss="drift",
+        interactions="spatial",
+        collaboration="smart",
+        tau_p=20.0,
+        pl_dagger="deterministic",
+        trajectories="formation3",
+        placement="identity",
+        initial_pl=(1,),
+    ),
 }
 
 DEFAULT_PRESET = "paper_abm"
@@ -278,6 +386,28 @@ def _apply_overrides(fields: dict[str, Any], overrides: dict[str, Any]) -> None:
             fields[rate_name] = 1.0 / float(value)
         else:
             fields[name] = value
+
+
+def _trajectory_data(name_or_path: str):
+    from . import trajectories  # numpy-only, but most configs never need it
+
+    if name_or_path in trajectories.DATASETS:
+        return trajectories.builtin(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ValueError(
+            f"trajectories={name_or_path!r} is neither a built-in dataset "
+            f"{list(trajectories.DATASETS)} nor an existing file"
+        )
+    return _load_file(str(path.resolve()), path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_file(path: str, mtime_ns: int):
+    # keyed on the modification time too, so an edited file is read again
+    from . import trajectories
+
+    return trajectories.load(path)
 
 
 def steps_for(seconds: float, dt: float) -> int:

@@ -83,6 +83,11 @@ class SwarmState:
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
     window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
     productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
+    # spatial model only (zeros otherwise): where this run puts each robot's trajectory
+    placement: torch.Tensor  # (B, N, 2) float32 angle about the axis (rad), shift along it (m)
+    # the line of sight this placement gives every pair at every step, (B, steps + 1, pairs)
+    # bool; (B, 0, 0) when not spatial or too large to hold (then computed every step)
+    sight: torch.Tensor
 
     @property
     def batch_size(self) -> int:
@@ -172,6 +177,7 @@ class Simulator:
         self.const = Constants(dp0=dp0, err_thresh=thr)
         self.loss_model = LOSS_MODELS[cfg.loss](cfg, self.const)
         self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const, self.r_int)
+        self._spatial = cfg.interactions == "spatial"
         self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
@@ -183,7 +189,8 @@ class Simulator:
         self._skip_idle = self.device.type == "cpu"
         # int8 window counters hold any step with at most 127 events; denser schedules use int16
         max_rate = cfg.r_int if self.r_int is None else float(self.r_int.max())
-        self._window_dtype = torch.int8 if max_rate * cfg.dt <= 20 else torch.int16
+        small = cfg.N <= 128 if self._spatial else max_rate * cfg.dt <= 20
+        self._window_dtype = torch.int8 if small else torch.int16
         self._window_max = torch.iinfo(self._window_dtype).max
         self._neg_inv_dp0 = -1.0 / dp0
         self._progress_per_step = cfg.dt / cfg.tau_p
@@ -193,18 +200,43 @@ class Simulator:
         self._slot_base: dict[int, torch.Tensor] = {}
 
     # --- creating and resetting -----------------------------------------------------------
-    def init(self, B: int) -> SwarmState:
+    def init(
+        self,
+        B: int,
+        generator: torch.Generator | None = None,
+        initial_pl: torch.Tensor | None = None,
+    ) -> SwarmState:
         """A fresh state for B swarms at t = 0: the initial PLs of the config, the others DR
-        with zero error, empty interaction windows."""
+        with zero error, empty interaction windows.
+
+        ``initial_pl`` (B x N bool), if given, replaces the config's initial PLs (one
+        initial mode configuration per swarm). With spatial interactions and
+        ``placement="random"``, each swarm's placement of the trajectories is drawn from
+        ``generator`` (required then, unused otherwise)."""
         if not isinstance(B, int) or isinstance(B, bool) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
         if self.r_int is not None and B != self.r_int.shape[0]:
             raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
         N, W, dev = self.cfg.N, self._W, self.device
+        if initial_pl is None:
+            mode = self._initial_mode.expand(B, N).clone()
+        else:
+            initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=dev)
+            if initial_pl.shape != (B, N):
+                raise ValueError(
+                    f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {N})"
+                )
+            mode = torch.where(initial_pl, PL, DR)
         zeros_f = torch.zeros((B, N), dtype=torch.float32, device=dev)
+        if self._spatial:
+            placement = self.interaction_model.place(B, generator)
+            sight = self.interaction_model.table(placement)
+        else:
+            placement = torch.zeros((B, N, 2), dtype=torch.float32, device=dev)
+            sight = torch.zeros((B, 0, 0), dtype=torch.bool, device=dev)
         return SwarmState(
             t=torch.zeros(B, dtype=torch.int64, device=dev),
-            mode=self._initial_mode.expand(B, N).clone(),
+            mode=mode,
             err=zeros_f.clone(),
             age=zeros_f.clone(),
             pd_elapsed=zeros_f.clone(),
@@ -212,29 +244,28 @@ class Simulator:
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
             window_sum=torch.zeros((B, 2, N), dtype=torch.int32, device=dev),
             productive=torch.zeros((B, N), dtype=torch.int32, device=dev),
+            placement=placement,
+            sight=sight,
         )
 
     def reset(
-        self, state: SwarmState, mask: torch.Tensor, initial_pl: torch.Tensor | None = None
+        self,
+        state: SwarmState,
+        mask: torch.Tensor,
+        initial_pl: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
     ) -> None:
         """Reset, in place, the swarms where ``mask`` (B bool) is set; the others go on.
 
         ``initial_pl`` (B x N bool), if given, replaces the config's initial PLs for the
-        swarms being reset (one initial mode configuration per swarm).
+        swarms being reset (one initial mode configuration per swarm). ``generator`` draws
+        new placements, as in :meth:`init`.
         """
-        B, N = state.batch_size, self.cfg.N
+        B = state.batch_size
         mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
         if mask.shape != (B,):
             raise ValueError(f"mask has shape {tuple(mask.shape)}: must be ({B},)")
-        if initial_pl is not None:
-            initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=self.device)
-            if initial_pl.shape != (B, N):
-                raise ValueError(
-                    f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {N})"
-                )
-        fresh = self.init(B)
-        if initial_pl is not None:
-            fresh.mode = torch.where(initial_pl, PL, DR)
+        fresh = self.init(B, generator, initial_pl)
         for f in fields(state):
             old, new = getattr(state, f.name), getattr(fresh, f.name)
             m = mask.view((B,) + (1,) * (old.dim() - 1))
@@ -256,7 +287,7 @@ class Simulator:
                 pd_steps = torch.full((B, N), float(self.cfg.tau_p_steps), device=self.device)
                 self._pd_fixed[B] = pd_steps
         a, b, valid = self.interaction_model.draw(state, generator)
-        if a.shape[1] > self._window_max:
+        if not self._spatial and a.shape[1] > self._window_max:
             raise RuntimeError(
                 f"{a.shape[1]} interaction events in one step overflow the "
                 f"{self._window_dtype} window counters; lower dt"
@@ -361,6 +392,23 @@ class Simulator:
         s.err.masked_fill_(corrected, 0.0)
         s.age.masked_fill_(corrected, 0)
         return counts[:, :2]
+
+    # --- the spatial model ---------------------------------------------------------------
+    def positions(self, state: SwarmState) -> torch.Tensor:
+        """(B, N, 3) sensor positions now, metres (spatial interactions only)."""
+        self._require_spatial("positions")
+        return self.interaction_model.positions(state)
+
+    def visible(self, state: SwarmState) -> torch.Tensor:
+        """(B, N, N) bool line of sight now (spatial interactions only)."""
+        self._require_spatial("visible")
+        return self.interaction_model.visible(state)
+
+    def _require_spatial(self, what: str) -> None:
+        if not self._spatial:
+            raise ValueError(
+                f"{what}() needs interactions='spatial'; this config has {self.cfg.interactions!r}"
+            )
 
     # --- what the robots see ----------------------------------------------------------------
     def agent_state(self, state: SwarmState) -> torch.Tensor:

@@ -98,10 +98,9 @@ def evaluate(
     if own is not None:
         config = config.replace(initial_pl=own)
     sim = Simulator(config, device, r_int=r_int)
-    state = sim.init(runs)
-    if initial_pl is not None:
-        sim.reset(state, torch.ones(runs, dtype=torch.bool), initial_pl=initial_pl)
     env_gen = torch.Generator(device=sim.device).manual_seed(seed)
+    # placements (spatial model) are drawn first, so a given initial_pl changes nothing else
+    state = sim.init(runs, env_gen, initial_pl)
     policy_gen = torch.Generator(device=sim.device).manual_seed(seed + 1)
     policy.reset(config, runs, policy_gen)
 

@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Protocol
 
 import torch
 
+from . import geometry
+
 if TYPE_CHECKING:
     from .config import SwarmConfig
     from .core import Constants, SwarmState
@@ -172,8 +174,150 @@ class PoissonInteractions(_WellMixed):
         return torch.poisson(lam, generator=generator).to(torch.int64)
 
 
-LOSS_MODELS: dict[str, type] = {"deterministic": DeterministicLoss, "poisson": PoissonLoss}
+class DriftLoss:
+    """Paper section 6: the error replays a trajectory dataset. A DR last corrected at step
+    c has, at step t, the difference between its dead-reckoned and its true displacement
+    since c: ``|offset[t] - offset[c]|`` with offset = dead_reckoned - truth. A correction
+    resets it to zero, and it grows again from the dataset. Rotating or shifting a
+    trajectory (the runs' placements) leaves it unchanged."""
+
+    def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
+        data = cfg.trajectory_data
+        device = const.err_thresh.device
+        offset = torch.as_tensor(data.offset[:, : cfg.n_steps + 1], dtype=torch.float64)
+        self._samples = offset.shape[1]
+        self._offset = offset.reshape(-1, 3).to(torch.float32).to(device)
+        self._row = (torch.arange(cfg.N, device=device) * self._samples).view(1, -1)
+
+    def draw(self, B: int, generator: torch.Generator) -> None:
+        return None
+
+    def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
+        # age counts the steps since the last correction (or switch back to DR), so the
+        # reference sample is (t + 1) - age
+        state.age += 1.0
+        # past T (only if a caller steps on) the last sample is held
+        now = (state.t + 1).clamp(max=self._samples - 1).view(-1, 1)
+        ref = (now - state.age.to(torch.int64)).clamp_(min=0)
+        delta = self._offset[self._row + now] - self._offset[self._row + ref]
+        state.err = torch.where(dr, torch.linalg.vector_norm(delta, dim=-1), state.err)
+
+
+class SpatialInteractions:
+    """Paper section 6: robots meet only while in line of sight on the cylinder.
+
+    Every unordered pair in line of sight (:func:`sacrifice_env.geometry.line_of_sight`, at
+    the positions of the step's end) interacts with probability ``1 - exp(-detection_rate
+    * dt)`` per step, except during the ``comm_off`` windows. One uniform is drawn per pair
+    every step, seen or not, so the generator advances the same way whatever the robots do.
+
+    Positions come from the dataset's true trajectories moved by each run's placement
+    (``SwarmState.placement``: an angle about the axis and a shift along it per robot)."""
+
+    TABLE_LIMIT = 2**26  # entries (bytes) of the line-of-sight table of one batch
+    TABLE_CHUNK = 2**16  # robot-steps of geometry per chunk while building it
+
+    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
+        if r_int is not None:
+            raise ValueError("per-swarm r_int does not apply to spatial interactions")
+        self._arange: dict[int, torch.Tensor] = {}
+        data = cfg.trajectory_data
+        device = const.err_thresh.device
+        self._device = device
+        n = cfg.n_steps + 1
+        theta, z = data.cylindrical()
+        self._theta = torch.as_tensor(theta[:, :n], dtype=torch.float32).T.contiguous().to(device)
+        self._z = torch.as_tensor(z[:, :n], dtype=torch.float32).T.contiguous().to(device)
+        self.radius, self.height = float(data.radius), float(data.height)
+        self._cfg = cfg
+        self._N = cfg.N
+        self._random = cfg.placement == "random"
+        # the z shift that keeps each robot's replayed trajectory on the cylinder
+        self._shift_low = torch.as_tensor(-z[:, :n].min(axis=1), dtype=torch.float32).to(device)
+        self._shift_high = torch.as_tensor(
+            self.height - z[:, :n].max(axis=1), dtype=torch.float32
+        ).to(device).clamp(min=self._shift_low)
+        self._p = -math.expm1(-cfg.detection_rate * cfg.dt)
+        steps = torch.arange(n, dtype=torch.float64) * cfg.dt
+        on = torch.ones(n, dtype=torch.bool)
+        for start, end in cfg.comm_off:
+            on &= ~((steps >= start - 1e-9) & (steps < end - 1e-9))
+        self._comm_on = on.to(device)
+        a, b = torch.triu_indices(cfg.N, cfg.N, offset=1)
+        self._pair_a, self._pair_b = a.to(device), b.to(device)
+
+    def _swarms(self, B: int) -> torch.Tensor:
+        rows = self._arange.get(B)
+        if rows is None:
+            rows = self._arange[B] = torch.arange(B, device=self._device)
+        return rows
+
+    def place(self, B: int, generator: torch.Generator | None) -> torch.Tensor:
+        """(B, N, 2) placements (angle in radians, z shift in metres) for B new runs."""
+        out = torch.zeros((B, self._N, 2), dtype=torch.float32, device=self._device)
+        if not self._random:
+            return out
+        if generator is None:
+            raise ValueError("placement='random' draws each run's placement: pass a generator")
+        u = torch.rand((B, self._N, 2), generator=generator, device=self._device)
+        out[..., 0] = u[..., 0] * (2 * math.pi)
+        out[..., 1] = self._shift_low + u[..., 1] * (self._shift_high - self._shift_low)
+        return out
+
+    def table(self, placement: torch.Tensor) -> torch.Tensor:
+        """(B, steps + 1, pairs) bool line of sight of every pair at every step of the
+        episode, for swarms with these placements; (B, 0, 0) when it would take more than
+        ``TABLE_LIMIT`` entries, and :meth:`draw` then works it out step by step.
+
+        Computed in chunks of steps, it turns a step's geometry (some fifty small tensor
+        operations) into one lookup: most of the step's time at small B."""
+        B, S, P = placement.shape[0], self._theta.shape[0], self._pair_a.shape[0]
+        if B * S * P > self.TABLE_LIMIT:
+            return torch.zeros((B, 0, 0), dtype=torch.bool, device=self._device)
+        out = torch.empty((B, S, P), dtype=torch.bool, device=self._device)
+        chunk = max(1, self.TABLE_CHUNK // (B * self._N))
+        c = self._cfg
+        for start in range(0, S, chunk):
+            stop = min(S, start + chunk)
+            theta = self._theta[start:stop].unsqueeze(0) + placement[:, None, :, 0]
+            z = self._z[start:stop].unsqueeze(0) + placement[:, None, :, 1]
+            pos = geometry.sensor_positions(theta, z, self.radius, c.sensor_height)
+            vis = geometry.line_of_sight(pos.flatten(0, 1), self.radius, c.sensing_range, c.body_radius)
+            out[:, start:stop] = vis[:, self._pair_a, self._pair_b].view(B, stop - start, P)
+        return out
+
+    def positions(self, state: SwarmState, step: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, 3) sensor positions at ``step`` (B,), by default the state's time."""
+        t = state.t if step is None else step
+        theta = self._theta[t] + state.placement[..., 0]
+        z = self._z[t] + state.placement[..., 1]
+        return geometry.sensor_positions(theta, z, self.radius, self._cfg.sensor_height)
+
+    def visible(self, state: SwarmState, step: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, N) bool line of sight at ``step`` (B,), by default the state's time."""
+        c = self._cfg
+        pos = self.positions(state, step)
+        return geometry.line_of_sight(pos, self.radius, c.sensing_range, c.body_radius)
+
+    def draw(self, state, generator):
+        step = (state.t + 1).clamp(max=self._comm_on.shape[0] - 1)
+        if state.sight.shape[1] > 0:
+            seen = state.sight[self._swarms(state.batch_size), step]
+        else:
+            seen = self.visible(state, step)[:, self._pair_a, self._pair_b]
+        u = torch.rand(seen.shape, generator=generator, device=self._device)
+        valid = seen & (u < self._p) & self._comm_on[step].unsqueeze(1)
+        B = seen.shape[0]
+        return self._pair_a.expand(B, -1), self._pair_b.expand(B, -1), valid
+
+
+LOSS_MODELS: dict[str, type] = {
+    "deterministic": DeterministicLoss,
+    "poisson": PoissonLoss,
+    "drift": DriftLoss,
+}
 INTERACTION_MODELS: dict[str, type] = {
     "periodic": PeriodicInteractions,
     "poisson": PoissonInteractions,
+    "spatial": SpatialInteractions,
 }

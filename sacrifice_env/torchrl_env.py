@@ -122,9 +122,9 @@ class SacrificeEnv(EnvBase):
                 nested = tensordict.get(("agents", "_reset"), None)
                 mask = None if nested is None else nested.reshape(B, -1).any(dim=1)
         if self._swarms is None or mask is None:
-            self._swarms = self.sim.init(B)
+            self._swarms = self.sim.init(B, self._generator)
         else:
-            self.sim.reset(self._swarms, mask.reshape(B).to(self.device))
+            self.sim.reset(self._swarms, mask.reshape(B).to(self.device), generator=self._generator)
         out = self._observation()
         out.update(self._flags(self._swarms.t >= self.config.n_steps))
         return self._pack(out)
