@@ -31,6 +31,11 @@ class AdaptiveSwitching(Policy):
     (``warmup=False``, DESIGN's rule taken literally), the windowed rate is 0 at t = 0 and
     every initial PL quits in the first step, so the initial configuration would not
     matter, whereas the paper (section 5, Fig. 5c) finds that it still does at high r_int.
+    ``warmup="pl"`` holds back only the PLs: a lost DR with r_hat = 0 switches at once, as
+    the rule says. This is the reading the section 6 experiments use
+    (:mod:`sacrifice_env.hardware`): on the effective rate every DR starts with r_hat = 0 (no
+    PL around yet), and waiting a whole window would keep the whole swarm lost for tau_window,
+    while the formation's initial PL must still survive its first step.
 
     With r_hat the swarm-wide rate r_int this is eq. (8) with r_MS = alpha / r_int, whose
     steady state is eq. (7) (:func:`sacrifice_env.analytic.adaptive_productivity`).
@@ -40,14 +45,14 @@ class AdaptiveSwitching(Policy):
 
     name = "adaptive"
 
-    def __init__(self, alpha: float, rate: str = "all", warmup: bool = True) -> None:
+    def __init__(self, alpha: float, rate: str = "all", warmup: bool | str = True) -> None:
         valid = isinstance(alpha, Real) and not isinstance(alpha, bool)
         if not valid or not math.isfinite(alpha) or alpha <= 0:
             raise ValueError(f"alpha={alpha!r} out of range: must be a finite float > 0")
         if rate not in RATES:
             raise ValueError(f"rate={rate!r} unknown; valid values: {list(RATES)}")
-        if not isinstance(warmup, bool):
-            raise ValueError(f"warmup={warmup!r} must be True or False")
+        if not (isinstance(warmup, bool) or warmup == "pl"):
+            raise ValueError(f"warmup={warmup!r} must be True, False or 'pl'")
         self.alpha = float(alpha)
         self.rate = rate
         self.warmup = warmup
@@ -80,6 +85,8 @@ class AdaptiveSwitching(Policy):
         eligible = (obs[..., LOST] > 0.5) | (obs[..., MODE_PL] > 0.5)
         if self.warmup:
             no_estimate = (r_hat == 0) & (obs[..., TIME_FRACTION] * self._T < self._window_filled)
+            if self.warmup == "pl":
+                no_estimate &= obs[..., MODE_PL] > 0.5
             eligible = eligible & ~no_estimate
         return eligible & (u.to(obs.device) < p)
 

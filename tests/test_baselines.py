@@ -187,9 +187,12 @@ def test_adaptive_warmup_keeps_modes_until_the_window_fills_or_a_rate_is_seen():
     seen = early.clone()
     seen[..., COL["rate_all"]] = 1e-9  # one interaction seen: the rule applies, p ~ 1
     assert torch.equal(ready(AdaptiveSwitching(alpha=1.0), cfg).act(seen), eligible)
+    # "pl": only the PLs wait for an estimate; lost DRs switch at once
+    only_lost = ready(AdaptiveSwitching(alpha=0.01, warmup="pl"), cfg).act(early)
+    assert torch.equal(only_lost, codes == LOST)
 
 
-@pytest.mark.parametrize("warmup, kept", [(True, True), (False, False)])
+@pytest.mark.parametrize("warmup, kept", [(True, True), ("pl", True), (False, False)])
 def test_adaptive_initial_pls_survive_the_first_step_only_with_warmup(warmup, kept):
     # paper_abm at a high rate: with the warm-up, PLs that meet nobody in the first step
     # keep their role; taken literally, r_hat = 0 at t = 0 sends every PL back to work
