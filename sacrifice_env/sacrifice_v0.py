@@ -8,8 +8,12 @@ an error |dp| that grows, or a perfect localizer (PL), unproductive but able to 
 the DRs it meets. Disorientation is gamma = 1 - exp(-|dp| / dp0); a DR with
 gamma > gamma_thresh is lost and unproductive. A DR that switches spends tau_p seconds in
 PL_dagger (re-localizing: unproductive, corrects no one) before it becomes a PL; a PL that
-switches becomes a DR with zero error. This version is the well-mixed model of paper
-sections 3-5: interaction events join uniformly random pairs.
+switches becomes a DR with zero error. Two interaction models: the well-mixed model of
+paper sections 3-5, where interaction events join uniformly random pairs, and the spatial
+model of section 6 (presets ``cylinder10`` and ``formation3``), where the robots replay
+trajectories on a cylinder, meet only while in line of sight, and their errors replay the
+dead-reckoning drift of the dataset (:mod:`sacrifice_env.trajectories`,
+:mod:`sacrifice_env.geometry`). The observation, action and reward are the same in both.
 
 Agents: ``robot_0 ... robot_{N-1}``; they never leave before the episode ends.
 
@@ -74,12 +78,21 @@ Arguments
 ``parallel_env(preset="paper_abm", render_mode=None, device="cpu", **fields)``: any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
-initial_pl, reward``) overrides the preset. ``render_mode="ansi"`` returns one text line
-per step.
+initial_pl, reward``, and for the spatial model ``trajectories, placement, sensor_height,
+sensing_range, body_radius, detection_rate, comm_off``) overrides the preset. With
+``placement="random"`` every ``reset`` draws a new placement of the trajectories (an angle
+about the axis and a shift along it per robot) from the env's generator.
+
+Rendering: ``render_mode="ansi"`` returns one text line per step; ``"rgb_array"`` a
+640 x 360 RGB frame (spatial configs: the unrolled cylinder, robots coloured by state and
+lines of sight drawn; well-mixed configs: the robots on a ring); ``"human"`` shows the
+same frame in a matplotlib window.
 
 Version history
 ---------------
-- v0: first release (well-mixed model).
+- v0: first release (well-mixed model). Later added without changing the well-mixed
+  dynamics: the spatial model (drift loss, spatial interactions, presets ``cylinder10``
+  and ``formation3``) and the rgb_array / human renderings.
 """
 
 from __future__ import annotations
@@ -94,6 +107,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from . import render
 from .config import DEFAULT_PRESET, make_config
 from .core import OBS_DIM, AgentState, Simulator
 
@@ -112,7 +126,7 @@ class SacrificeParallelEnv(ParallelEnv):
 
     metadata = {
         "name": "sacrifice_v0",
-        "render_modes": ["ansi"],
+        "render_modes": ["ansi", "rgb_array", "human"],
         "is_parallelizable": True,
         "render_fps": 10,
     }
@@ -151,6 +165,7 @@ class SacrificeParallelEnv(ParallelEnv):
         self._global = None
         self._switch = torch.zeros((1, N), dtype=torch.bool, device=self.sim.device)
         self._done = False
+        self._window = None
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_agent(agent)
@@ -163,7 +178,7 @@ class SacrificeParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._generator.manual_seed(int(seed))
-        self._state = self.sim.init(1)
+        self._state = self.sim.init(1, self._generator)
         self._done = False
         self.agents = self.possible_agents[:]
         self._refresh()
@@ -195,16 +210,26 @@ class SacrificeParallelEnv(ParallelEnv):
             self._global = self.sim.global_state(self._state, *self._obs_code)[0].numpy(force=True)
         return self._global
 
-    def render(self) -> str | None:
+    def render(self) -> str | np.ndarray | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; nothing to render")
             return None
         if self._state is None:
             raise ValueError("render() called before reset()")
-        return self._ansi()
+        if self.render_mode == "ansi":
+            return self._ansi()
+        image = self._frame()
+        if self.render_mode == "rgb_array":
+            return image
+        if self._window is None:
+            self._window = render.Window(self.metadata["render_fps"])
+        self._window.show(image)
+        return None
 
     def close(self) -> None:
-        pass
+        if self._window is not None:
+            self._window.close()
+            self._window = None
 
     # --- helpers -----------------------------------------------------------------------------
     def _check_agent(self, agent: str) -> None:
@@ -252,6 +277,14 @@ class SacrificeParallelEnv(ParallelEnv):
             }
             for a, code, g, p in zip(self.possible_agents, self._code, gamma, self._prod)
         }
+
+    def _frame(self) -> np.ndarray:
+        t = int(self._state.t[0]) * self.config.dt
+        if self.config.interactions != "spatial":
+            return render.frame(self.config, self._code, t)
+        positions = self.sim.positions(self._state)[0].numpy(force=True)
+        visible = self.sim.visible(self._state)[0].numpy(force=True)
+        return render.frame(self.config, self._code, t, positions, visible)
 
     def _ansi(self) -> str:
         t = int(self._state.t[0]) * self.config.dt

@@ -185,7 +185,7 @@ def test_unknown_preset_lists_valid_presets():
 
 def test_unknown_render_mode():
     with pytest.raises(ValueError, match="render_mode"):
-        parallel_env(render_mode="human")
+        parallel_env(render_mode="rgb")
 
 
 def test_config_is_frozen():
