@@ -222,6 +222,15 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_hardware(args) -> int:
+    from .hardware import print_table, run
+
+    rows = run(Path(args.out_dir), runs=args.runs, seed=args.seed)
+    print_table(rows)
+    print(f"wrote {args.out_dir}/hardware.csv, fig6_formation_modes.png, fig7_walkers.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sacrifice", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -268,7 +277,18 @@ def build_parser() -> argparse.ArgumentParser:
     # listed for --help; main() hands "train ..." to train.mappo's own parser
     sub.add_parser("train", help="MAPPO / IPPO training (sacrifice train --help)", add_help=False)
 
-    p = sub.add_parser("reproduce", help="rebuild every well-mixed table and figure in results/")
+    p = sub.add_parser("hardware", help="paper section 6 on the cylinder: formation and ten walkers")
+    p.add_argument("--runs", type=_number("--runs", int, 2, False), default=30,
+                   help="runs per strategy (default 30, as the paper)")
+    p.add_argument("--seed", type=_number("--seed", int, 0, False), default=0)
+    p.add_argument("--out-dir", default="results", help="where to write the CSV and PNGs (default results)")
+    p.set_defaults(func=cmd_hardware)
+
+    # listed for --help; main() hands "trajectories ..." to the generator's own parser
+    sub.add_parser("trajectories", help="generate a trajectory dataset (sacrifice trajectories --help)",
+                   add_help=False)
+
+    p = sub.add_parser("reproduce", help="rebuild every table and figure in results/")
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
     p.set_defaults(func=cmd_reproduce)
@@ -284,6 +304,11 @@ def main(argv: list[str] | None = None) -> int:
         from train.mappo import main as train_main
 
         return train_main(argv[1:], prog="sacrifice train")
+    if argv[:1] == ["trajectories"]:
+        from .trajectories import main as trajectories_main
+
+        trajectories_main(argv[1:])
+        return 0
     args = build_parser().parse_args(argv)
     args.argv = argv
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:

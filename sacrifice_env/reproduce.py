@@ -311,6 +311,13 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `learned_meanfield.csv`, `learned_paper_abm.csv`, `fig4b_learned.png` | every learned "
         "policy and baseline simulated over the sweep's r_int (steady state, 64 runs per policy), "
         "with the analytic curves: Fig. 4b with the learned points on it |",
+        "| `hardware.csv`, `hardware_runs.csv`, `hardware_break.csv` | paper section 6 on the "
+        "cylinder (`sacrifice hardware`): the formation and ten-walker experiments per strategy, "
+        "every run's productivity, and the communication break's hysteresis over 10 recorded runs |",
+        "| `fig6_formation_modes.png`, `fig7_walkers.png` | paper Figs. 6c-e and 7: robot-mode "
+        "time series, trajectories and interaction networks of recorded runs |",
+        "| `policies/cylinder10/` | MAPPO trained on `cylinder10` (`python -m train.sweep --preset "
+        "cylinder10`) |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -341,6 +348,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     from .learned import readme_section
 
     lines += [""] + readme_section(out)
+    from .hardware import readme_section as hardware_section
+
+    lines += [""] + hardware_section(out)
     lines += ["", f"Built at commit {commit()}; timings on the machine that built it: "
               + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
@@ -364,6 +374,11 @@ def reproduce(out: Path, quick: bool = False) -> None:
     rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=True)
     write_outputs(rows, cfg, args, out)
     timings["comparison"] = time.perf_counter() - start
+    from .hardware import run as hardware
+
+    start = time.perf_counter()
+    hardware(out)
+    timings["section 6 (cylinder)"] = time.perf_counter() - start
     if list((out / "policies").glob("*.pt")):
         from .learned import learned
 

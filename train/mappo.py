@@ -365,11 +365,17 @@ def _baseline_row(cfg, args: Args) -> dict:
     from baselines import AdaptiveSwitching
     from sacrifice_env.analytic import analytic_optimum
 
-    alpha = 0.01 if cfg.preset == "meanfield" else 1.0
-    adaptive = evaluate(AdaptiveSwitching(alpha=alpha), cfg, args.eval_runs, seed=10_000)
-    optimum = analytic_optimum(cfg.N, cfg.r_L, cfg.r_int, cfg.tau_p)
-    return {"adaptive_steady": adaptive.steady_summary.mean,
-            "optimum": float(optimum.productivity)}
+    if cfg.spatial:
+        # paper section 6: the rule reads the effective rate; no mean-field optimum applies
+        from sacrifice_env.hardware import ALPHA
+
+        rule = AdaptiveSwitching(alpha=ALPHA, rate="effective", warmup="pl")
+        optimum = math.nan
+    else:
+        rule = AdaptiveSwitching(alpha=0.01 if cfg.preset == "meanfield" else 1.0)
+        optimum = float(analytic_optimum(cfg.N, cfg.r_L, cfg.r_int, cfg.tau_p).productivity)
+    adaptive = evaluate(rule, cfg, args.eval_runs, seed=10_000)
+    return {"adaptive_steady": adaptive.steady_summary.mean, "optimum": optimum}
 
 
 # what may change between a run and its resumption: how far to go, how to checkpoint and

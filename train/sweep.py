@@ -2,13 +2,16 @@
 
     .venv/bin/python -m train.sweep                      # everything (hours on 2 cores)
     .venv/bin/python -m train.sweep --preset meanfield --algo mappo --seeds 0
+    .venv/bin/python -m train.sweep --preset cylinder10   # paper section 6.2, MAPPO
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :data:`SETTINGS`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
 ``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
-Evaluating the trained policies is part of ``sacrifice reproduce`` (``sacrifice_env.learned``).
+The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
+in ``results/policies/cylinder10/``. Evaluating the trained policies is part of
+``sacrifice reproduce`` (``sacrifice_env.learned`` and ``sacrifice_env.hardware``).
 """
 
 from __future__ import annotations
@@ -43,8 +46,16 @@ SETTINGS = {
 }
 COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard"]
 
+# The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
+# MAPPO only, its policies in results/policies/cylinder10/. 100 s training episodes are
+# 1,000 steps, five times tau_p = 20 s; 32 of them make the same 32,000 frames.
+SPATIAL = {"cylinder10": ["--train-T", "100", "--num-envs", "32", "--total-iters", "25"]}
+SPATIAL_ALGOS = ("mappo",)
 
-def run_name(algo: str, preset: str, r_int: float, seed: int) -> str:
+
+def run_name(algo: str, preset: str, r_int: float | None, seed: int) -> str:
+    if r_int is None:
+        return f"{algo}_{preset}_seed{seed}"
     return f"{algo}_{preset}_rint{r_int:g}_seed{seed}"
 
 
@@ -52,12 +63,19 @@ def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
                 work: Path, extra: list[str] = ()) -> Path:
     """Train one point (or resume it) and copy its policy into ``policies``."""
     name = run_name(algo, preset, r_int, seed)
+    if r_int is None:
+        policies = policies / preset
+        policies.mkdir(parents=True, exist_ok=True)
     target = policies / f"{name}.pt"
     if target.exists():
         return target
     out = work / name
-    argv = ["--preset", preset, "--set", f"r_int={r_int!r}", "--seed", str(seed),
-            "--out", str(out), *SETTINGS[preset], *COMMON, *extra]
+    if r_int is None:
+        argv = ["--preset", preset, "--seed", str(seed), "--out", str(out), *SPATIAL[preset]]
+    else:
+        argv = ["--preset", preset, "--set", f"r_int={r_int!r}", "--seed", str(seed),
+                "--out", str(out), *SETTINGS[preset]]
+    argv += [*COMMON, *extra]
     if algo == "ippo":
         argv.append("--no-mappo")
     if (out / "checkpoint.pt").exists():
@@ -72,7 +90,7 @@ def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.sweep", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", choices=sorted(R_INT), action="append",
+    parser.add_argument("--preset", choices=sorted(R_INT) + sorted(SPATIAL), action="append",
                         help="presets to train (repeatable; default all)")
     parser.add_argument("--algo", choices=ALGOS, action="append",
                         help="algorithms (repeatable; default both)")
@@ -84,9 +102,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     policies, work = Path(args.policies), Path(args.work)
     policies.mkdir(parents=True, exist_ok=True)
-    points = [(a, p, r, s) for p in (args.preset or sorted(R_INT)) for s in args.seeds
+    presets = args.preset or sorted(R_INT) + sorted(SPATIAL)
+    points = [(a, p, r, s) for p in presets if p in R_INT for s in args.seeds
               for a in (args.algo or ALGOS) for r in R_INT[p]
               if args.r_int is None or r in args.r_int]
+    if args.r_int is None:
+        points += [(a, p, None, s) for p in presets if p in SPATIAL for s in args.seeds
+                   for a in (args.algo or SPATIAL_ALGOS)]
     if args.r_int is not None and not points:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
     for i, (algo, preset, r_int, seed) in enumerate(points, 1):
