@@ -227,6 +227,14 @@ def readme_section(out: Path) -> list[str]:
     for r in learned:
         lines.append(f"| {r['strategy']} on cylinder10, against the adaptive rule | - | {fmt(r)} vs "
                      f"{fmt(w_col)}: ratio {float(r['mean']) / float(w_col['mean']):.3f} | - |")
+    logs = sorted((out / "policies" / "cylinder10").glob("*.log.csv"))
+    if logs:
+        seconds = [sum(float(r["seconds"]) for r in read_csv(f)) for f in logs]
+        fps = [float(r["collect_fps"]) for f in logs for r in read_csv(f)]
+        lines.append(
+            f"| Training cost of the cylinder10 policies | - | {len(logs)} runs of "
+            f"{len(read_csv(logs[0]))} iterations, median {np.median(seconds):.0f} s each "
+            f"(collection and update), collection median {np.median(fps):,.0f} frames/s | - |")
     lines += [
         "",
         "Figures: `fig6_formation_modes.png` (paper Fig. 6c-e: the robots' modes over time in "
@@ -422,8 +430,10 @@ def figures(out: Path) -> dict[str, float]:
     return {"formation": {t: e.productivity for t, e in eps}, "walkers_run0": ep.productivity}
 
 
-def run(out: Path, runs: int = RUNS, seed: int = SEED) -> list[dict]:
-    """Both experiments and their figures, written to ``out``; returns the table rows."""
+def run(out: Path, runs: int = RUNS, seed: int = SEED, recorded: int = 10) -> list[dict]:
+    """Both experiments and their figures, written to ``out``; returns the table rows.
+    ``recorded`` runs of the communication break are recorded step by step for its
+    hysteresis (:func:`break_hysteresis`)."""
     t0 = time.perf_counter()
     rows = formation_experiment(runs, seed) + walkers_experiment(runs, seed)
     seconds = time.perf_counter() - t0
@@ -437,7 +447,7 @@ def run(out: Path, runs: int = RUNS, seed: int = SEED) -> list[dict]:
                 "run": k, "productivity": float(v)}
                for r in rows for k, v in enumerate(r["per_run"])]
     write_atomic(out / "hardware_runs.csv", csv_text(per_run, prov))
-    hysteresis = break_hysteresis()
+    hysteresis = break_hysteresis(range(recorded))
     write_atomic(out / "hardware_break.csv", csv_text(hysteresis, prov))
     figures(out)
     return table
