@@ -122,7 +122,11 @@ _OBS_HIGH = np.array([1, 1, 1, 1, 1, 1, np.inf, np.inf, 1], dtype=np.float32)
 
 
 class SacrificeParallelEnv(ParallelEnv):
-    """The PettingZoo parallel env: a thin adapter over :class:`Simulator` with B = 1."""
+    """The PettingZoo parallel env: a thin adapter over :class:`Simulator` with B = 1.
+
+    Its methods run under ``torch.inference_mode``: at B = 1 every torch operation costs
+    its dispatch overhead, and inference mode cuts a fifth of it. The swarm's tensors are
+    then inference tensors, which may be read but not modified outside it."""
 
     metadata = {
         "name": "sacrifice_v0",
@@ -175,6 +179,7 @@ class SacrificeParallelEnv(ParallelEnv):
         self._check_agent(agent)
         return self._act_space
 
+    @torch.inference_mode()
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._generator.manual_seed(int(seed))
@@ -184,6 +189,7 @@ class SacrificeParallelEnv(ParallelEnv):
         self._refresh()
         return self._obs_dict(), self._infos()
 
+    @torch.inference_mode()
     def step(self, actions: dict[str, Any]):
         if self._state is None:
             raise ValueError("step() called before reset()")
@@ -203,6 +209,7 @@ class SacrificeParallelEnv(ParallelEnv):
             self.agents = []
         return obs, rewards, terminations, truncations, infos
 
+    @torch.inference_mode()
     def state(self) -> np.ndarray:
         if self._state is None:
             raise ValueError("state() called before reset()")
@@ -210,6 +217,7 @@ class SacrificeParallelEnv(ParallelEnv):
             self._global = self.sim.global_state(self._state, *self._obs_code)[0].numpy(force=True)
         return self._global
 
+    @torch.inference_mode()
     def render(self) -> str | np.ndarray | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; nothing to render")
