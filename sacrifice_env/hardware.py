@@ -181,7 +181,7 @@ def readme_section(out: Path) -> list[str]:
     lines = [
         "## Paper vs project (section 6, the cylinder)",
         "",
-        f"`sacrifice hardware` (part of `sacrifice reproduce`): {RUNS} runs per strategy, "
+        f"`sacrifice hardware` (part of `sacrifice reproduce`): {w_col['runs']} runs per strategy, "
         f"productivity per agent over the whole 200 s episode, mean ± 95% CI over runs. "
         f"\"Collaborative\" is the adaptive rule on the effective rate with alpha = {a:g} "
         "(its warm-up holding back PLs only, `warmup=\"pl\"`); "

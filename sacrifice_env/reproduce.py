@@ -377,8 +377,11 @@ def reproduce(out: Path, quick: bool = False) -> None:
     from .hardware import run as hardware
 
     start = time.perf_counter()
-    hardware(out)
-    timings["section 6 (cylinder)"] = time.perf_counter() - start
+    if quick:
+        hardware(out, runs=4, recorded=2)
+    else:
+        hardware(out)
+    timings["section 6 (cylinder)" if not quick else "section 6 (quick)"] = time.perf_counter() - start
     if list((out / "policies").glob("*.pt")):
         from .learned import learned
 

@@ -20,7 +20,7 @@ from sacrifice_env.evaluate import evaluate, predict
 from sacrifice_env.outputs import csv_text, read_csv, write_atomic
 from sacrifice_env.sweep import batch_bytes, parse_values, run_sweep
 
-SUBCOMMANDS = ("analytic", "evaluate", "sweep", "compare", "reproduce")
+SUBCOMMANDS = ("analytic", "evaluate", "sweep", "compare", "hardware", "reproduce")
 
 
 def run(argv, capsys):
@@ -203,7 +203,8 @@ def test_reproduce_quick_writes_every_file_with_provenance(tmp_path, capsys):
     names = {p.name for p in tmp_path.iterdir()}
     for name in ("fig4_analytic.csv", "fig4a.png", "fig4b.png", "fig5_sim.csv", "fig5a.png",
                  "fig5b.png", "fig5c.png", "compare_meanfield_rint1.csv",
-                 "compare_meanfield_rint1.png", "README.md"):
+                 "compare_meanfield_rint1.png", "hardware.csv", "hardware_runs.csv",
+                 "hardware_break.csv", "fig6_formation_modes.png", "fig7_walkers.png", "README.md"):
         assert name in names
     for name in names:
         if name.endswith(".csv"):
@@ -213,6 +214,7 @@ def test_reproduce_quick_writes_every_file_with_provenance(tmp_path, capsys):
             assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     readme = (tmp_path / "README.md").read_text()
     assert readme.count("| reproduced |") + readme.count("| not reproduced") >= 7
+    assert "## Paper vs project (section 6, the cylinder)" in readme
 
 
 def test_csv_provenance_is_the_exact_command(tmp_path, capsys):
