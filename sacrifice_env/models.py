@@ -288,7 +288,7 @@ class SpatialInteractions:
 
     def positions(self, state: SwarmState, step: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, 3) sensor positions at ``step`` (B,), by default the state's time."""
-        t = state.t if step is None else step
+        t = (state.t if step is None else step).clamp(max=self._theta.shape[0] - 1)
         theta = self._theta[t] + state.placement[..., 0]
         z = self._z[t] + state.placement[..., 1]
         return geometry.sensor_positions(theta, z, self.radius, self._cfg.sensor_height)
