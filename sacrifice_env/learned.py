@@ -26,12 +26,12 @@ from .evaluate import Summary, evaluate
 from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
 NOTES = {
-    "meanfield": "Steady state (last half of T = 1000 s, 64 runs per policy; MAPPO pools 3 "
-    "training seeds, so 192 runs). The simulated adaptive rule uses each robot's own windowed "
+    "meanfield": "Steady state (last half of T = 1000 s, 64 runs per policy; {seeds}). "
+    "The simulated adaptive rule uses each robot's own windowed "
     "rate, about 2 r_int / N, so at alpha = 0.01 it switches about 15 times faster than eq. 7's "
     "r_MS = alpha / r_int and sits near individual switching below the crossover; the "
     "\"adaptive eq. 7\" ratio compares with the paper's analytic scheme.",
-    "paper_abm": "Steady state (last half of T = 200 s, 64 runs per policy, one training seed). "
+    "paper_abm": "Steady state (last half of T = 200 s, 64 runs per policy; {seeds}). "
     "The mean-field optimum assumes memoryless loss and basic collaboration; `paper_abm` has "
     "deterministic loss and smart collaboration, so simulated strategies can beat it (optimal "
     "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here.",
@@ -193,6 +193,16 @@ def training_costs(policies: Path) -> dict[str, dict]:
     return costs
 
 
+def _seed_text(policies: Path, preset: str) -> str:
+    """How many training seeds each algorithm pools, from the policy files' names."""
+    parts = []
+    for algo in ALGOS:
+        seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")}
+        if seeds:
+            parts.append(f"{algo.upper()} pools {len(seeds)} training seeds, {len(seeds) * EVAL_RUNS} runs")
+    return "; ".join(parts) if parts else "no trained policies"
+
+
 def readme_section(out: Path) -> list[str]:
     """Markdown: every strategy's steady state and the ratios learned / optimum and
     learned / adaptive (simulated) at every point."""
@@ -236,13 +246,13 @@ def readme_section(out: Path) -> list[str]:
             cells += [cell(r, s) for s in ("optimal_fixed", "individual", "adaptive", *ALGOS)]
             lines.append("| " + " | ".join(cells + ratios).replace("nan", "") + " |")
         lines.append("")
-        lines.append(NOTES[preset])
+        lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))
         lines.append("")
     costs = training_costs(out / "policies")
     if costs:
         lines += ["Training cost, from the logs in `policies/` (collection + update; the periodic "
-                  "evaluations excluded), each run on one thread, two runs at a time on the "
-                  "2-core machine:", "",
+                  "evaluations excluded), each run on one thread, two (at times three) runs "
+                  "at a time on the 2-core machine:", "",
                   "| runs | iterations x frames | wall time per run, median (min-max) | "
                   "collection frames/s | update frames/s (x 4 epochs) |", "|---|---|---|---|---|"]
         for name, c in costs.items():
