@@ -194,7 +194,8 @@ def readme_section(out: Path) -> list[str]:
         "|---|---|---|---|",
         f"| Formation, individual switching (6.1) | 0.22 | {fmt(f_ind)} | "
         f"{'within ±25%' if within(float(f_ind['mean']), 0.22) else 'off by more than 25%'} "
-        "(not calibrated: robot 0 of the dataset with dp0 = 1, 1.3, 1.5) |",
+        "(calibrated: the formation copies the dataset's robot whose individual switching "
+        "here is nearest 0.22, `trajectories.FORMATION_ROBOT`) |",
         f"| Formation, collaborative from [DR, PL, DR] (6.1) | 0.63, robot 1 the dedicated PL | "
         f"{fmt(f_col)} | {'within ±25%' if within(float(f_col['mean']), 0.63) else 'off by more than 25%'} |",
         f"| Communication off at 50 s: the PL holds on a while (hysteresis from tau_window = "

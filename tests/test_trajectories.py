@@ -310,12 +310,13 @@ def test_the_shipped_dataset_loads():
     assert tr.shipped_path().stat().st_size < 1_000_000
 
 
-def test_the_formation_dataset_is_robot_0_three_times():
+def test_the_formation_dataset_is_one_robot_three_times():
     f = tr.builtin("formation3")
     data = tr.builtin("cylinder10")
+    r = tr.FORMATION_ROBOT
     assert f.N == 3
-    np.testing.assert_array_equal(f.truth[2, :, 2], data.truth[0, :, 2] + 0.010)
-    np.testing.assert_allclose(f.offset, np.broadcast_to(data.offset[0], f.offset.shape),
+    np.testing.assert_array_equal(f.truth[2, :, 2], data.truth[r, :, 2] + 0.010)
+    np.testing.assert_allclose(f.offset, np.broadcast_to(data.offset[r], f.offset.shape),
                                rtol=0, atol=1e-12)
 
 
