@@ -284,6 +284,17 @@ class SwarmConfig:
         return SwarmConfig(**fields)
 
 
+# What the two spatial presets of paper section 6 share.
+_SECTION_6 = dict(
+    dt=0.1,
+    T=200.0,
+    loss="drift",
+    interactions="spatial",
+    collaboration="smart",
+    tau_p=20.0,
+    pl_dagger="deterministic",
+)
+
 PRESETS: dict[str, dict[str, Any]] = {
     # Eqs. (1)-(8) in expectation: memoryless loss and interactions, exponential PL_dagger,
     # basic collaboration, at the parameters of the paper's Fig. 4.
@@ -316,33 +327,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     # rotations and shifts of their trajectories; tau_window = 2 tau_p. Collaboration is
     # smart: the paper's PLs correct every dead reckoner they see.
     "cylinder10": dict(
-        N=10,
-        dt=0.1,
-        T=200.0,
-        dp0=1.0,
-        loss="drift",
-        interactions="spatial",
-        collaboration="smart",
-        tau_p=20.0,
-        pl_dagger="deterministic",
-        trajectories="cylinder10",
-        placement="random",
+        _SECTION_6, N=10, dp0=1.0, trajectories="cylinder10", placement="random"
     ),
     # Paper section 6.1: one trajectory copied at 5 and 10 mm along the axis, the middle
     # robot the only one that sees both others; starts [DR, PL, DR].
     "formation3": dict(
-        N=3,
-        dt=0.1,
-        T=200.0,
-        dp0=(1.0, 1.3, 1.5),
-        loss="drift",
-        interactions="spatial",
-        collaboration="smart",
-        tau_p=20.0,
-        pl_dagger="deterministic",
-        trajectories="formation3",
-        placement="identity",
-        initial_pl=(1,),
+        _SECTION_6, N=3, dp0=(1.0, 1.3, 1.5), trajectories="formation3",
+        placement="identity", initial_pl=(1,),
     ),
 }
 
