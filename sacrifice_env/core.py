@@ -265,11 +265,20 @@ class Simulator:
         mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
         if mask.shape != (B,):
             raise ValueError(f"mask has shape {tuple(mask.shape)}: must be ({B},)")
-        fresh = self.init(B, generator, initial_pl)
+        if initial_pl is not None:
+            initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=self.device)
+            if initial_pl.shape != (B, self.cfg.N):
+                raise ValueError(
+                    f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {self.cfg.N})"
+                )
+        # a fresh state for the swarms being reset only: the spatial model draws their
+        # placements and builds their line-of-sight tables, which the others keep
+        rows = mask.nonzero().squeeze(1)
+        if rows.numel() == 0:
+            return
+        fresh = self.init(rows.numel(), generator, None if initial_pl is None else initial_pl[rows])
         for f in fields(state):
-            old, new = getattr(state, f.name), getattr(fresh, f.name)
-            m = mask.view((B,) + (1,) * (old.dim() - 1))
-            setattr(state, f.name, torch.where(m, new, old))
+            getattr(state, f.name)[rows] = getattr(fresh, f.name)
 
     # --- one step -------------------------------------------------------------------------
     def draw(self, state: SwarmState, generator: torch.Generator) -> Draws:

@@ -16,6 +16,9 @@ Lengths in metres. Every function works on a batch: positions are (..., N, 3).
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import torch
 
 _EPS = 1e-12
@@ -81,7 +84,9 @@ def _unoccluded(visible: torch.Tensor, d2: torch.Tensor, body_radius: float) -> 
     return out
 
 
-def unrolled(theta: torch.Tensor, radius: float) -> torch.Tensor:
-    """Arc length along the circumference, in [0, 2 pi radius), metres: the horizontal axis
-    of the unrolled cylinder map."""
-    return torch.remainder(theta, 2 * torch.pi) * radius
+def arc_length(positions, radius: float):
+    """(..., 3) positions (numpy or torch) -> (...) arc length along the circumference, in
+    [0, 2 pi radius), metres: the horizontal axis of the unrolled cylinder map."""
+    lib = torch if isinstance(positions, torch.Tensor) else np
+    theta = lib.arctan2(positions[..., 1], positions[..., 0])
+    return lib.remainder(theta, 2 * math.pi) * radius

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import geometry
 from .config import SwarmConfig, make_config
 from .core import AgentState, Simulator
 from .evaluate import Summary, evaluate
@@ -366,7 +367,7 @@ def plot_trajectories(ax, episode: Episode, robots: list[int] | None = None) -> 
     radius = cfg.trajectory_data.radius
     robots = list(range(cfg.N)) if robots is None else robots
     for i in robots:
-        x = (np.arctan2(episode.positions[:, i, 1], episode.positions[:, i, 0]) % (2 * np.pi)) * radius
+        x = geometry.arc_length(episode.positions[:, i], radius)
         z = episode.positions[:, i, 2]
         # break the line where it wraps around the seam
         jump = np.abs(np.diff(x)) > np.pi * radius

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import geometry
 from .core import AgentState
 
 COLOURS = {
@@ -42,7 +43,7 @@ def frame(
     N = len(code)
     if positions is not None:
         data = config.trajectory_data
-        x = (np.arctan2(positions[:, 1], positions[:, 0]) % (2 * np.pi)) * data.radius
+        x = geometry.arc_length(positions, data.radius)
         y = positions[:, 2]
         width = 2 * np.pi * data.radius
         if visible is not None:

@@ -263,3 +263,20 @@ def test_line_of_sight_table_equals_the_step_by_step_geometry(monkeypatch):
     assert int(with_table.window_sum.sum()) > 0  # robots did meet
     for name in ("mode", "err", "window_sum", "productive"):
         assert torch.equal(getattr(with_table, name), getattr(without, name)), name
+
+
+def test_partial_reset_places_only_the_swarms_it_resets():
+    cfg = make_config("cylinder10", T=10.0)
+    sim = Simulator(cfg)
+    g = torch.Generator().manual_seed(8)
+    state = sim.init(4, g)
+    for _ in range(5):
+        sim.step(state, torch.zeros((4, cfg.N), dtype=torch.bool), g)
+    before = state.clone()
+    mask = torch.tensor([False, True, False, False])
+    sim.reset(state, mask, generator=g)
+    keep = ~mask
+    for name in ("placement", "sight", "err", "t"):
+        assert torch.equal(getattr(state, name)[keep], getattr(before, name)[keep]), name
+    assert int(state.t[1]) == 0 and not torch.equal(state.placement[1], before.placement[1])
+    assert torch.equal(state.sight[1], sim.interaction_model.table(state.placement[1:2])[0])
