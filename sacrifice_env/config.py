@@ -27,6 +27,7 @@ PLACEMENTS = ("random", "identity")
 COLLABORATIONS = ("basic", "smart")
 PL_DAGGER_DURATIONS = ("deterministic", "exponential")
 REWARDS = ("team", "individual")
+INITIAL_STATES = ("paper", "random")
 
 # Most interaction events one step may hold on average; beyond it the per-step event
 # tensors (B x events) and the int16 window counters stop making sense: lower dt instead.
@@ -71,6 +72,21 @@ class SwarmConfig:
     """Robots that start as PL: a count (robots 0..n-1) or a tuple of robot indices."""
     reward: str = "team"
     """"team": every robot gets the swarm's productivity; "individual": its own."""
+    # --- reset distributions (for training; every evaluation in the project uses the
+    # paper's start and the config's r_int)
+    initial_state: str = "paper"
+    """Start of every episode. "paper": the robots of ``initial_pl`` are PL, the others DR
+    with zero error. "random": drawn per swarm at every reset: a number of PLs uniform on
+    0 .. round(random_pl_max * N) (which robots, uniformly at random; ``initial_pl`` is
+    then ignored), and each DR lost with a probability drawn per swarm uniformly on [0, 1]
+    (a not-lost DR under deterministic loss starts at a uniform point of its tau_L; under
+    drift loss the errors start at zero, since a replayed trajectory has no history)."""
+    random_pl_max: float = 0.5
+    """Largest fraction of PLs of the "random" initial state (in [0, 1])."""
+    r_int_range: tuple[float, float] | None = None
+    """Domain randomisation of the interaction rate: (low, high) in 1/s; every reset draws
+    each swarm's r_int log-uniformly from it, replacing ``r_int``. Well-mixed interactions
+    only (``periodic`` or ``poisson``). None: every swarm has ``r_int``."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -131,6 +147,9 @@ class SwarmConfig:
                 )
         self._check_initial_pl()
         _check_choice(self, "reward", REWARDS)
+        _check_choice(self, "initial_state", INITIAL_STATES)
+        _check_real(self, "random_pl_max", low=0.0, high=1.0)
+        self._check_r_int_range()
         self._check_spatial()
         if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"preset={self.preset!r} unknown; valid presets: {sorted(PRESETS)}")
@@ -164,6 +183,34 @@ class SwarmConfig:
             object.__setattr__(self, "initial_pl", tuple(sorted(int(i) for i in indices)))
         else:
             _check_int(self, "initial_pl", low=0, high=self.N)
+
+    def _check_r_int_range(self) -> None:
+        value = self.r_int_range
+        if value is None:
+            return
+        ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
+        ok = ok and all(_is_real(v) and math.isfinite(v) for v in value)
+        if not ok or not 0 < value[0] <= value[1]:
+            raise ValueError(
+                f"r_int_range={value!r} out of range: must be (low, high) finite rates with "
+                "0 < low <= high, 1/s"
+            )
+        if value[1] * self.dt > MAX_EVENTS_PER_STEP:
+            raise ValueError(
+                f"r_int_range={value!r} out of range: high * dt must be <= "
+                f"{MAX_EVENTS_PER_STEP:g} events per step (lower dt)"
+            )
+        if self.interactions == "spatial":
+            raise ValueError(
+                "r_int_range applies to well-mixed interactions only; this config has "
+                "interactions='spatial', where robots meet by line of sight"
+            )
+        object.__setattr__(self, "r_int_range", (float(value[0]), float(value[1])))
+
+    @property
+    def max_r_int(self) -> float:
+        """The largest swarm-wide interaction rate any swarm of this config can have, 1/s."""
+        return self.r_int if self.r_int_range is None else max(self.r_int, self.r_int_range[1])
 
     def _check_spatial(self) -> None:
         _check_choice(self, "placement", PLACEMENTS)

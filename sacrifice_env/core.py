@@ -22,6 +22,7 @@ State codes (exported as :class:`AgentState`): 0 DR_NotLost, 1 DR_Lost, 2 PL_dag
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import IntEnum
@@ -83,6 +84,9 @@ class SwarmState:
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
     window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
     productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
+    # each swarm's swarm-wide interaction rate, 1/s: the config's r_int, the simulator's
+    # per-swarm rates, or a draw from cfg.r_int_range at every reset (well-mixed only)
+    r_int: torch.Tensor  # (B,) float64
     # spatial model only (zeros otherwise): where this run puts each robot's trajectory
     placement: torch.Tensor  # (B, N, 2) float32 angle about the axis (rad), shift along it (m)
     # the line of sight this placement gives every pair at every step, (B, steps + 1, pairs)
@@ -168,15 +172,18 @@ class Simulator:
         self.device = torch.device(device)
         self.r_int = None
         if r_int is not None:
+            if cfg.r_int_range is not None:
+                raise ValueError("give per-swarm r_int or a config with r_int_range, not both")
             rates = torch.as_tensor(r_int, dtype=torch.float64).flatten()
             for value in sorted(set(rates.tolist())):
                 cfg.replace(r_int=value)  # validates each rate as the config would
             self.r_int = rates.to(self.device)
+        per_swarm = self.r_int is not None or cfg.r_int_range is not None
         dp0 = torch.tensor(cfg.dp0_per_agent, dtype=torch.float32, device=self.device)
         thr = torch.tensor(cfg.err_thresh, dtype=torch.float32, device=self.device)
         self.const = Constants(dp0=dp0, err_thresh=thr)
         self.loss_model = LOSS_MODELS[cfg.loss](cfg, self.const)
-        self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const, self.r_int)
+        self.interaction_model = INTERACTION_MODELS[cfg.interactions](cfg, self.const, per_swarm)
         self._spatial = cfg.interactions == "spatial"
         self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
@@ -188,7 +195,7 @@ class Simulator:
         self._exponential_pd = cfg.pl_dagger == "exponential"
         self._skip_idle = self.device.type == "cpu"
         # int8 window counters hold any step with at most 127 events; denser schedules use int16
-        max_rate = cfg.r_int if self.r_int is None else float(self.r_int.max())
+        max_rate = cfg.max_r_int if self.r_int is None else float(self.r_int.max())
         small = cfg.N <= 128 if self._spatial else max_rate * cfg.dt <= 20
         self._window_dtype = torch.int8 if small else torch.int16
         self._window_max = torch.iinfo(self._window_dtype).max
@@ -196,6 +203,7 @@ class Simulator:
         self._progress_per_step = cfg.dt / cfg.tau_p
         self._code_features = _CODE_FEATURES.to(self.device)
         self._code_one_hot = _CODE_ONE_HOT.to(self.device)
+        self._random_start = cfg.initial_state == "random"
         self._pd_fixed: dict[int, torch.Tensor] = {}
         self._slot_base: dict[int, torch.Tensor] = {}
 
@@ -206,27 +214,35 @@ class Simulator:
         generator: torch.Generator | None = None,
         initial_pl: torch.Tensor | None = None,
     ) -> SwarmState:
-        """A fresh state for B swarms at t = 0: the initial PLs of the config, the others DR
-        with zero error, empty interaction windows.
+        """A fresh state for B swarms at t = 0.
 
-        ``initial_pl`` (B x N bool), if given, replaces the config's initial PLs (one
-        initial mode configuration per swarm). With spatial interactions and
-        ``placement="random"``, each swarm's placement of the trajectories is drawn from
-        ``generator`` (required then, unused otherwise)."""
+        With ``initial_state="paper"`` (the default): the initial PLs of the config, the
+        others DR with zero error, empty interaction windows. With ``"random"``, each swarm
+        draws its PLs and its DRs' errors (see :class:`SwarmConfig`). ``initial_pl``
+        (B x N bool), if given, replaces the initial PLs of either (one initial mode
+        configuration per swarm). ``generator`` draws what is random: the placements of
+        the trajectories (spatial interactions, ``placement="random"``), the rates of
+        ``r_int_range`` and the random initial state; it is required when any applies.
+        The draws come in that order."""
         if not isinstance(B, int) or isinstance(B, bool) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
         if self.r_int is not None and B != self.r_int.shape[0]:
             raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
+        return self._fresh(B, generator, initial_pl, self.r_int)
+
+    def _fresh(self, B, generator, initial_pl, r_int) -> SwarmState:
         N, W, dev = self.cfg.N, self._W, self.device
-        if initial_pl is None:
-            mode = self._initial_mode.expand(B, N).clone()
-        else:
+        if initial_pl is not None:
             initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=dev)
             if initial_pl.shape != (B, N):
                 raise ValueError(
                     f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {N})"
                 )
-            mode = torch.where(initial_pl, PL, DR)
+        needs = self.cfg.r_int_range is not None or self._random_start
+        if needs and generator is None:
+            raise ValueError(
+                "initial_state='random' and r_int_range draw at every reset: pass a generator"
+            )
         zeros_f = torch.zeros((B, N), dtype=torch.float32, device=dev)
         if self._spatial:
             placement = self.interaction_model.place(B, generator)
@@ -234,16 +250,32 @@ class Simulator:
         else:
             placement = torch.zeros((B, N, 2), dtype=torch.float32, device=dev)
             sight = torch.zeros((B, 0, 0), dtype=torch.bool, device=dev)
+        if r_int is None:
+            r_int = torch.full((B,), self.cfg.r_int, dtype=torch.float64, device=dev)
+            if self.cfg.r_int_range is not None:
+                low, high = (math.log(v) for v in self.cfg.r_int_range)
+                u = torch.rand(B, generator=generator, device=dev, dtype=torch.float64)
+                r_int = torch.exp(low + (high - low) * u)
+        err, age = zeros_f.clone(), zeros_f.clone()
+        if self._random_start:
+            mode, err, age = self._random_modes(B, generator)
+        else:
+            mode = self._initial_mode.expand(B, N).clone()
+        if initial_pl is not None:
+            mode = torch.where(initial_pl, PL, DR)
+            err.masked_fill_(initial_pl, 0.0)
+            age.masked_fill_(initial_pl, 0.0)
         return SwarmState(
             t=torch.zeros(B, dtype=torch.int64, device=dev),
             mode=mode,
-            err=zeros_f.clone(),
-            age=zeros_f.clone(),
+            err=err,
+            age=age,
             pd_elapsed=zeros_f.clone(),
             pd_needed=zeros_f.clone(),
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
             window_sum=torch.zeros((B, 2, N), dtype=torch.int32, device=dev),
             productive=torch.zeros((B, N), dtype=torch.int32, device=dev),
+            r_int=r_int.to(dtype=torch.float64, device=dev),
             placement=placement,
             sight=sight,
         )
@@ -276,9 +308,27 @@ class Simulator:
         rows = mask.nonzero().squeeze(1)
         if rows.numel() == 0:
             return
-        fresh = self.init(rows.numel(), generator, None if initial_pl is None else initial_pl[rows])
+        fresh = self._fresh(rows.numel(), generator,
+                            None if initial_pl is None else initial_pl[rows],
+                            None if self.r_int is None else self.r_int[rows])
         for f in fields(state):
             getattr(state, f.name)[rows] = getattr(fresh, f.name)
+
+    def _random_modes(self, B: int, generator: torch.Generator):
+        """Modes, errors and ages of ``initial_state="random"`` for B swarms."""
+        N, dev = self.cfg.N, self.device
+        most = round(self.cfg.random_pl_max * N)
+        n_pl = torch.randint(0, most + 1, (B, 1), generator=generator, device=dev)
+        # the n_pl robots of lowest rank in a random order are PLs: a uniform subset
+        rank = torch.rand((B, N), generator=generator, device=dev).argsort(dim=1).argsort(dim=1)
+        pl = rank < n_pl
+        p_lost = torch.rand((B, 1), generator=generator, device=dev)
+        u = torch.rand((B, N), generator=generator, device=dev)
+        lost = ~pl & (torch.rand((B, N), generator=generator, device=dev) < p_lost)
+        err, age = self.loss_model.start(lost, u)
+        err.masked_fill_(pl, 0.0)
+        age.masked_fill_(pl, 0.0)
+        return torch.where(pl, PL, DR), err, age
 
     # --- one step -------------------------------------------------------------------------
     def draw(self, state: SwarmState, generator: torch.Generator) -> Draws:

@@ -31,6 +31,10 @@ class LossModel(Protocol):
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: torch.Tensor | None) -> None:
         """Grow, in place, the error of the robots in ``dr`` (B x N bool) by one step."""
 
+    def start(self, lost: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Errors and ages (B x N each) of a random initial state: robots in ``lost`` are
+        lost, the others not; ``u`` is a uniform draw per robot to place them."""
+
 
 class InteractionModel(Protocol):
     """Which pairs of robots interact during one step."""
@@ -58,6 +62,13 @@ class DeterministicLoss:
     def draw(self, B: int, generator: torch.Generator) -> None:
         return None
 
+    def start(self, lost, u):
+        # not lost: a uniform point of [0, tau_L); lost: past it, up to 2 tau_L (strictly
+        # past, since at exactly tau_L a DR is not yet lost)
+        age = torch.where(lost, (2.0 - u) * self._L, u * self._L)
+        ratio = torch.div(age, self._L).clamp_(max=self._max_ratio)
+        return ratio * self._thresh, age
+
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
         # every clock ticks; a correction or a switch back to DR restarts it, so it is
         # the time since the last correction for every DR, and only DRs read it
@@ -84,6 +95,11 @@ class PoissonLoss:
     def draw(self, B: int, generator: torch.Generator) -> torch.Tensor:
         return torch.rand((B, self._N), generator=generator, device=self._device)
 
+    def start(self, lost, u):
+        # memoryless: a not-lost DR has no age that matters, a lost one the jumped error
+        zeros = torch.zeros_like(u)
+        return torch.where(lost, self._jump, zeros), zeros
+
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: torch.Tensor) -> None:
         state.age += 1.0
         newly_lost = dr & (draw < self._p) & (state.err <= self._thresh)
@@ -93,16 +109,15 @@ class PoissonLoss:
 class _WellMixed:
     """Events join uniformly random pairs of distinct robots, several per step allowed.
 
-    ``r_int`` may be one rate per swarm (a (B,) tensor) instead of the config's single
-    rate, so that a sweep over r_int runs as one batch."""
+    With ``per_swarm``, each swarm's rate is its own (``SwarmState.r_int``: a sweep over
+    r_int run as one batch, or rates drawn at reset) instead of the config's single rate."""
 
-    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
+    def __init__(self, cfg: SwarmConfig, const: Constants, per_swarm: bool) -> None:
         self._N = cfg.N
         self._device = const.err_thresh.device
-        if r_int is None:
-            self._per_step: float | torch.Tensor = cfg.r_int * cfg.dt
-        else:
-            self._per_step = r_int.to(torch.float64) * cfg.dt
+        self._dt = cfg.dt
+        self._per_swarm = per_swarm
+        self._per_step = cfg.r_int * cfg.dt
         self._none: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         # every ordered pair of distinct robots, so that one draw picks a pair
         first, second = torch.meshgrid(torch.arange(cfg.N), torch.arange(cfg.N), indexing="ij")
@@ -139,27 +154,30 @@ class PeriodicInteractions(_WellMixed):
 
     TABLE_STEPS = 1_000_000
 
-    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
-        super().__init__(cfg, const, r_int)
+    def __init__(self, cfg: SwarmConfig, const: Constants, per_swarm: bool) -> None:
+        super().__init__(cfg, const, per_swarm)
         # with one rate, the event counts of every step of an episode are looked up instead
         # of recomputed; very long episodes use the formula rather than hold such a table
         self._table = None
-        if r_int is None:
+        if not per_swarm:
             steps = min(cfg.n_steps, self.TABLE_STEPS)
-            self._table = self._formula(torch.arange(steps, device=self._device))
+            self._table = self._formula(torch.arange(steps, device=self._device), self._per_step)
 
-    def _formula(self, t: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _formula(t: torch.Tensor, per_step: float | torch.Tensor) -> torch.Tensor:
         # float64 and a small tolerance so that an event time on a step end counts once
         t = t.to(torch.float64)
-        upto = torch.floor((t + 1) * self._per_step + 1e-9)
-        before = torch.floor(t * self._per_step + 1e-9)
+        upto = torch.floor((t + 1) * per_step + 1e-9)
+        before = torch.floor(t * per_step + 1e-9)
         return (upto - before).to(torch.int64)
 
     def _counts(self, state, generator):
+        if self._per_swarm:
+            return self._formula(state.t, state.r_int * self._dt)
         table = self._table
         if table is not None and bool((state.t < table.shape[0]).all()):
             return table[state.t]
-        return self._formula(state.t)
+        return self._formula(state.t, self._per_step)
 
 
 class PoissonInteractions(_WellMixed):
@@ -167,8 +185,8 @@ class PoissonInteractions(_WellMixed):
 
     def _counts(self, state, generator):
         B = state.t.shape[0]
-        if isinstance(self._per_step, torch.Tensor):
-            lam = self._per_step.to(torch.float32)
+        if self._per_swarm:
+            lam = (state.r_int * self._dt).to(torch.float32)
         else:
             lam = torch.full((B,), self._per_step, dtype=torch.float32, device=self._device)
         return torch.poisson(lam, generator=generator).to(torch.int64)
@@ -191,6 +209,11 @@ class DriftLoss:
 
     def draw(self, B: int, generator: torch.Generator) -> None:
         return None
+
+    def start(self, lost, u):
+        # a replayed trajectory has no drift before t = 0: every DR starts at zero error
+        zeros = torch.zeros_like(u)
+        return zeros, zeros.clone()
 
     def advance(self, state: SwarmState, dr: torch.Tensor, draw: None) -> None:
         # age counts the steps since the last correction (or switch back to DR), so the
@@ -217,8 +240,8 @@ class SpatialInteractions:
     TABLE_LIMIT = 2**26  # entries (bytes) of the line-of-sight table of one batch
     TABLE_CHUNK = 2**16  # robot-steps of geometry per chunk while building it
 
-    def __init__(self, cfg: SwarmConfig, const: Constants, r_int: torch.Tensor | None) -> None:
-        if r_int is not None:
+    def __init__(self, cfg: SwarmConfig, const: Constants, per_swarm: bool) -> None:
+        if per_swarm:
             raise ValueError("per-swarm r_int does not apply to spatial interactions")
         self._arange: dict[int, torch.Tensor] = {}
         data = cfg.trajectory_data

@@ -26,6 +26,10 @@ CONFIGS = {
     "individual": dict(preset="meanfield", T=25.0, reward="individual"),
     "two_robots": dict(preset="paper_abm", T=2.0, N=2),
     "per_agent_dp0": dict(preset="paper_abm", T=2.0, N=3, dp0=[1.0, 1.3, 1.5]),
+    # the reset distributions of the training envs
+    "random_start": dict(preset="paper_abm", T=2.0, initial_state="random"),
+    "random_r_int": dict(preset="meanfield", T=25.0, initial_state="random",
+                         r_int_range=(0.01, 100.0)),
 }
 
 
@@ -46,7 +50,8 @@ def test_parallel_api(name):
         parallel_api_test(parallel_env(**CONFIGS[name]), num_cycles=10_000)
 
 
-@pytest.mark.parametrize("name", ["paper_abm", "meanfield", "initial_pl", "individual"])
+@pytest.mark.parametrize("name", ["paper_abm", "meanfield", "initial_pl", "individual",
+                                  "random_r_int"])
 def test_aec_api(name):
     with warnings_as_errors():
         api_test(aec_env(**CONFIGS[name]), num_cycles=300)
