@@ -5,7 +5,10 @@
 - :class:`IndividualSwitching` (``individual``): a lost DR switches at once, a PL switches
   back at once (eq. 6);
 - :class:`AdaptiveSwitching` (``adaptive``): a lost DR or a PL switches at rate
-  r_MS = alpha / r_hat, r_hat its windowed interaction rate (eqs. 7-8).
+  r_MS = alpha / r_hat, r_hat its windowed interaction rate (eqs. 7-8);
+- :class:`FeedbackSwitching` (``feedback``, beyond the paper): a lost DR switches at a fixed
+  rate only while its effective rate is below one threshold, a PL switches back only while
+  its own is below another; its parameters come from :func:`baselines.feedback.search`.
 
 Each acts on the batched observation of :meth:`sacrifice_env.Simulator.observe`, exactly what
 a learned policy sees (see :class:`Policy`), and on the PettingZoo env through
@@ -48,6 +51,7 @@ On the batched core, :func:`with_initial_pl` gives the config to build the simul
 
 from .adaptive import AdaptiveSwitching
 from .base import Policy, pettingzoo_actions, with_initial_pl
+from .feedback import FeedbackSwitching
 from .fixed import FixedModes
 from .individual import IndividualSwitching
 from .optimal_fixed import OptimalFixed
@@ -57,12 +61,14 @@ BASELINES: dict[str, type[Policy]] = {
     "optimal_fixed": OptimalFixed,
     "individual": IndividualSwitching,
     "adaptive": AdaptiveSwitching,
+    "feedback": FeedbackSwitching,
 }
 """The baselines by name (their ``name`` attribute)."""
 
 __all__ = [
     "BASELINES",
     "AdaptiveSwitching",
+    "FeedbackSwitching",
     "FixedModes",
     "IndividualSwitching",
     "OptimalFixed",

@@ -19,6 +19,7 @@ import torch
 
 import baselines
 from baselines import (
+    FeedbackSwitching,
     BASELINES,
     AdaptiveSwitching,
     FixedModes,
@@ -82,7 +83,7 @@ ALL_STATES = [NOT_LOST, LOST, PL_DAGGER, PL] * 10  # ten robots in each state
 
 # --- the registry ---------------------------------------------------------------------------
 def test_baselines_dict_names_each_class_by_its_name():
-    assert list(BASELINES) == ["fixed", "optimal_fixed", "individual", "adaptive"]
+    assert list(BASELINES) == ["fixed", "optimal_fixed", "individual", "adaptive", "feedback"]
     for key, cls in BASELINES.items():
         assert issubclass(cls, Policy) and cls.name == key
 
@@ -286,6 +287,7 @@ POLICIES = [
     IndividualSwitching(),
     AdaptiveSwitching(alpha=1.0),
     AdaptiveSwitching(alpha=1.0, rate="effective"),
+    FeedbackSwitching(switch_rate=1.0, dr_below=0.3, pl_below=0.2),
 ]
 ENV_FIELDS = dict(preset="paper_abm", N=6, T=15.0, tau_p=2.0, r_int=2.0)
 
@@ -419,3 +421,56 @@ def test_individual_switching_matches_eq6():
 def test_adaptive_warmup_must_be_a_bool():
     with pytest.raises(ValueError, match="warmup"):
         AdaptiveSwitching(alpha=1.0, warmup="yes")
+
+
+# --- the feedback rule ------------------------------------------------------------------------
+def test_feedback_switches_only_lost_drs_and_pls_below_their_thresholds():
+    policy = ready(FeedbackSwitching(switch_rate=1e9, dr_below=0.05, pl_below=0.02), B=1)
+    codes = [NOT_LOST, LOST, PL_DAGGER, PL]
+    for rate, expect in [(0.0, [False, True, False, True]), (0.03, [False, True, False, False]),
+                         (0.05, [False, False, False, False])]:
+        act = policy.act(hand_obs(codes, rate_effective=rate))[0].tolist()
+        assert act == expect, (rate, act)
+    # rate_all is not read
+    assert policy.act(hand_obs(codes, rate_all=9.0, rate_effective=0.0))[0].tolist() == \
+        [False, True, False, True]
+
+
+@pytest.mark.parametrize("switch_rate", [0.05, 0.5])
+def test_feedback_switch_frequency_is_one_minus_exp(switch_rate):
+    cfg = make_config("meanfield")
+    policy = ready(FeedbackSwitching(switch_rate, math.inf, math.inf), cfg, B=2000, seed=3)
+    obs = hand_obs([LOST, PL], B=2000)
+    freq = torch.stack([policy.act(obs) for _ in range(20)]).double().mean().item()
+    p = -math.expm1(-switch_rate * cfg.dt)
+    assert abs(freq - p) < 5 * math.sqrt(p * (1 - p) / (2000 * 2 * 20))
+
+
+def test_feedback_with_open_thresholds_and_a_huge_rate_is_individual_switching():
+    obs = hand_obs(ALL_STATES, B=3, rate_effective=0.7)
+    fb = ready(FeedbackSwitching(1e9, math.inf, math.inf), B=3)
+    assert torch.equal(fb.act(obs), IndividualSwitching().act(obs))
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(switch_rate=0.0, dr_below=1.0, pl_below=1.0), "switch_rate"),
+    (dict(switch_rate=math.inf, dr_below=1.0, pl_below=1.0), "switch_rate"),
+    (dict(switch_rate=1.0, dr_below=-1.0, pl_below=1.0), "dr_below"),
+    (dict(switch_rate=1.0, dr_below=1.0, pl_below=math.nan), "pl_below"),
+    (dict(switch_rate=1.0, dr_below=True, pl_below=1.0), "dr_below"),
+])
+def test_feedback_bad_parameters_name_the_field(kw, field):
+    with pytest.raises(ValueError, match=f"^{field}="):
+        FeedbackSwitching(**kw)
+
+
+def test_feedback_search_without_interactions_picks_fast_unconditional_switching():
+    # with nobody to meet, the effective rate is always 0: the best rule switches a lost DR
+    # and a PL as fast as the grid allows, and any threshold above 0 lets it
+    from baselines.feedback import SWITCH_RATES, search
+
+    cfg = make_config("meanfield", N=4, T=100.0, r_int=0.0, r_L=0.5, tau_p=2.0)
+    found = search(cfg, runs=2, top=4, confirm_runs=8)
+    assert found.policy.switch_rate == max(SWITCH_RATES)
+    assert found.policy.dr_below > 0 and found.policy.pl_below > 0
+    assert found.candidates == len(SWITCH_RATES) * 19 ** 2
