@@ -36,11 +36,21 @@ NOTES = {
     "deterministic loss and smart collaboration, so simulated strategies can beat it (optimal "
     "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here.",
 }
+FEEDBACK_NOTE = (
+    "\"feedback\" is this project's rule beyond the paper (`baselines/feedback.py`): a lost "
+    "DR switches at a fixed rate only while its effective rate is below one threshold, a PL "
+    "switches back only while its own is below another. Its three parameters were found per "
+    "r_int by `baselines.feedback.search` (7 switching rates x 19 x 19 thresholds, 4 runs each, "
+    "the best 12 rerun on 32; seeds 1000-1001, never the evaluation's); rates in 1/s, per "
+    "r_int: {params}. \"best fixed (sim)\" is the N_PL whose fixed configuration simulates best "
+    "(16 runs per N_PL, seed 1000), per r_int: {fixed}.")
 EVAL_RUNS = 64
 EVAL_SEED = 7
 ALPHA = {"meanfield": 0.01, "paper_abm": 1.0}  # Fig. 4's alpha; Fig. 5c's alpha
 PRESETS = ("meanfield", "paper_abm")
 ALGOS = ("mappo", "ippo")
+# the simulated baselines of every table, in column order
+BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
 
 
 def _grid() -> dict[str, tuple[float, ...]]:
@@ -53,7 +63,8 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
     """Every strategy at one (preset, r_int), in a worker process."""
     import torch
 
-    from baselines import AdaptiveSwitching, IndividualSwitching, OptimalFixed
+    from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
+    from baselines.feedback import search as feedback_search
     from train.policy import LearnedPolicy
     from train.sweep import run_name
 
@@ -69,11 +80,19 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
                                                          ALPHA[preset])),
     }
     rows = []
+    found = feedback_search(cfg, runs=4, top=12, confirm_runs=32, seed=SEARCH_SEED)
+    n_best = best_fixed_by_simulation(cfg)
     baselines = {"optimal_fixed": OptimalFixed(), "individual": IndividualSwitching(),
-                 "adaptive": AdaptiveSwitching(alpha=ALPHA[preset], rate="all")}
+                 "adaptive": AdaptiveSwitching(alpha=ALPHA[preset], rate="all"),
+                 "best_fixed_sim": FixedModes(n_best), "feedback": found.policy}
+    parameters = {"best_fixed_sim": f"n_pl={n_best}",
+                  "feedback": (f"switch_rate={found.policy.switch_rate:g} "
+                               f"dr_below={found.policy.dr_below:.6g} "
+                               f"pl_below={found.policy.pl_below:.6g}")}
     for name, policy in baselines.items():
         steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
-        rows.append(_row(base, name, analytic_values[name], [steady], []))
+        row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
+        rows.append({**row, "parameters": parameters.get(name, "")})
     for algo in ALGOS:
         prefix = run_name(algo, preset, r_int, 0).removesuffix("0")  # ..._seed
         files = sorted(Path(policies).glob(prefix + "*.pt"))
@@ -82,8 +101,27 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
         per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady
                     for f in files]
         seeds = [f.stem.removeprefix(prefix) for f in files]
-        rows.append(_row(base, algo, float("nan"), per_seed, seeds))
+        rows.append({**_row(base, algo, float("nan"), per_seed, seeds), "parameters": ""})
     return rows
+
+
+SEARCH_RUNS = 16  # runs per N_PL in the search for the best fixed configuration
+SEARCH_SEED = 1000  # the searches' own seed, never the evaluation's
+
+
+def best_fixed_by_simulation(cfg) -> int:
+    """The N_PL (0..N) whose fixed configuration has the highest simulated steady state,
+    ``SEARCH_RUNS`` runs each on the search seed: the best fixed mode of the simulation,
+    which need not be eq. 3's (``paper_abm`` has deterministic loss and smart collaboration)."""
+    import torch
+
+    from baselines import FixedModes
+
+    counts = torch.arange(cfg.N + 1).repeat_interleave(SEARCH_RUNS)
+    initial = torch.arange(cfg.N).view(1, -1) < counts.view(-1, 1)
+    steady = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial).steady
+    means = torch.as_tensor(steady).view(cfg.N + 1, SEARCH_RUNS).mean(dim=1)
+    return int(means.argmax())
 
 
 def _row(base: dict, strategy: str, analytic_value: float, per_seed: list, seeds: list) -> dict:
@@ -215,7 +253,7 @@ def readme_section(out: Path) -> list[str]:
         def cell(r, strategy):
             row = table.get((r, strategy))
             if row is None:
-                return "not trained"
+                return "not trained" if strategy in ALGOS else ""
             return f"{float(row['sim_steady_mean']):.3f} ± {float(row['sim_steady_ci95']):.3f}"
 
         def ratio(r, a, b):
@@ -225,16 +263,16 @@ def readme_section(out: Path) -> list[str]:
             return f"{float(ra['sim_steady_mean']) / float(rb['sim_steady_mean']):.3f}"
 
         lines += [f"### `{preset}` (`learned_{preset}.csv`)", "",
-                  f"| r_int | optimum (family) | optimal fixed | individual | adaptive "
-                  f"(alpha={ALPHA[preset]:g}) | MAPPO | IPPO | MAPPO / optimum | MAPPO / adaptive sim "
-                  f"| MAPPO / adaptive eq. 7 | MAPPO / best sim baseline | IPPO / optimum "
-                  f"| IPPO / adaptive sim |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  f"| r_int | optimum (family) | optimal fixed | best fixed (sim) | individual "
+                  f"| adaptive (alpha={ALPHA[preset]:g}) | feedback | MAPPO | IPPO | MAPPO / optimum "
+                  f"| MAPPO / adaptive sim | MAPPO / adaptive eq. 7 | MAPPO / best sim baseline "
+                  f"| IPPO / optimum | IPPO / adaptive sim | feedback / optimum |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted({r for r, _ in table}):
             top = table[(r, "adaptive")]
             opt = float(top["optimum"])
             best = max(float(table[(r, b)]["sim_steady_mean"])
-                       for b in ("optimal_fixed", "individual", "adaptive"))
+                       for b in BASELINE_ROWS if (r, b) in table)
             ratios = []
             for algo in ALGOS:
                 row = table.get((r, algo))
@@ -242,11 +280,20 @@ def readme_section(out: Path) -> list[str]:
                 ratios += [f"{mean / opt:.3f}", ratio(r, algo, "adaptive")]
                 if algo == "mappo":
                     ratios += [f"{mean / float(top['analytic']):.3f}", f"{mean / best:.3f}"]
+            fb = table.get((r, "feedback"))
+            ratios.append("" if fb is None else f"{float(fb['sim_steady_mean']) / opt:.3f}")
             cells = [f"{r:g}", f"{opt:.3f} ({top['optimum_strategy']})"]
-            cells += [cell(r, s) for s in ("optimal_fixed", "individual", "adaptive", *ALGOS)]
+            cells += [cell(r, s) for s in BASELINE_ROWS + ALGOS]
             lines.append("| " + " | ".join(cells + ratios).replace("nan", "") + " |")
         lines.append("")
         lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))
+        lines.append("")
+        lines.append(FEEDBACK_NOTE.format(
+            params="; ".join(f"{r:g}: {table[(r, 'feedback')]['parameters']}"
+                             for r in sorted({r for r, _ in table}) if (r, "feedback") in table),
+            fixed=", ".join(f"{r:g}: {table[(r, 'best_fixed_sim')]['parameters'].split('=')[1]}"
+                            for r in sorted({r for r, _ in table})
+                            if (r, "best_fixed_sim") in table)))
         lines.append("")
     costs = training_costs(out / "policies")
     if costs:

@@ -12,10 +12,17 @@ Keys, as TorchRL's multi-agent envs (VmasEnv) lay them out:
 
 A partial reset through ``"_reset"`` (B, 1) resets only the marked swarms. Seeding goes
 through ``set_seed``; the env draws only from its own ``torch.Generator``.
+
+``decision_steps=k`` (default 1) makes one env step k steps of the core: the action acts
+at the first (a switch is a switch, not held), the robots keep their modes for the other
+k - 1, and the reward is the sum over the k steps, so the return is still <Pi/N>. A swarm
+that reaches T within the k steps stops there. Learning then
+works on decisions a fixed interval apart, which shortens the horizon by k.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import torch
@@ -36,10 +43,14 @@ class SacrificeEnv(EnvBase):
         preset: str | None = "paper_abm",
         device: str | torch.device = "cpu",
         config: SwarmConfig | None = None,
+        decision_steps: int = 1,
         **fields: Any,
     ) -> None:
         if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
             raise ValueError(f"batch_size={batch_size!r} out of range: must be an int >= 1")
+        if not isinstance(decision_steps, int) or isinstance(decision_steps, bool) or decision_steps < 1:
+            raise ValueError(f"decision_steps={decision_steps!r} out of range: must be an int >= 1")
+        self.decision_steps = decision_steps
         if config is not None and fields:
             raise ValueError("give a config or config fields, not both")
         self.config = config if config is not None else make_config(preset, **fields)
@@ -134,10 +145,33 @@ class SacrificeEnv(EnvBase):
         action = tensordict.get(("agents", "action"))
         if action.shape[-1] == 2 and action.dim() == 3:  # one-hot actions
             action = action.argmax(-1)
-        result = self.sim.step(self._swarms, action.to(torch.bool), self._generator)
-        out = self._observation(result.code)
-        out[("agents", "reward")] = result.reward.to(torch.float32).unsqueeze(-1)
-        out.update(self._flags(result.truncated))
+        switch = action.to(torch.bool)
+        result = self.sim.step(self._swarms, switch, self._generator)
+        reward, truncated = result.reward, result.truncated
+        code = result.code
+        if self.decision_steps > 1:
+            reward = reward.clone()
+            for _ in range(self.decision_steps - 1):
+                if bool(truncated.all()):
+                    break
+                # a swarm that reached T stops there: step the others only
+                rows = (~truncated).nonzero().squeeze(1)
+                whole = rows.numel() == truncated.numel()
+                swarms = self._swarms if whole else self._swarms.select(rows)
+                keep = torch.zeros((rows.numel(), self.config.N), dtype=torch.bool,
+                                   device=self.device)
+                sub = self.sim.step(swarms, keep, self._generator)
+                if not whole:
+                    for f in dataclasses.fields(swarms):
+                        getattr(self._swarms, f.name)[rows] = getattr(swarms, f.name)
+                reward[rows] += sub.reward
+                truncated = truncated.clone()
+                truncated[rows] = sub.truncated
+                code = code.clone()
+                code[rows] = sub.code
+        out = self._observation(code)
+        out[("agents", "reward")] = reward.to(torch.float32).unsqueeze(-1)
+        out.update(self._flags(truncated))
         return self._pack(out)
 
     def _pack(self, out: dict) -> TensorDictBase:

@@ -102,3 +102,40 @@ def test_bad_batch_size_and_mixed_config_arguments():
         SacrificeEnv(batch_size=0)
     with pytest.raises(ValueError, match="not both"):
         SacrificeEnv(config=make_config("meanfield"), r_int=2.0)
+
+
+@pytest.mark.parametrize("k", [3, 7])
+def test_decision_steps_act_once_then_keep_and_sum_the_rewards(k):
+    # T = 10 steps: with k = 3 the last env step is one core step, with k = 7 three
+    cfg = make_config("meanfield", T=2.5, initial_pl=5)
+    B = 4
+    env = SacrificeEnv(batch_size=B, config=cfg, decision_steps=k)
+    check_env_specs(env, seed=0)
+    env.set_seed(2)
+    td = env.reset()
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(2)
+    total = torch.zeros(B, cfg.N, dtype=torch.float64)
+    keep = torch.zeros(B, cfg.N, dtype=torch.bool)
+    for action in _actions(B, cfg.N, -(-cfg.n_steps // k), 4):
+        td["agents", "action"] = action
+        nxt = env.step(td)["next"]
+        reward = torch.zeros(B, cfg.N, dtype=torch.float64)
+        for j in range(k):
+            result = sim.step(state, action.bool() if j == 0 else keep, gen)
+            reward += result.reward
+            if bool(result.truncated.all()):
+                break
+        total += reward
+        assert torch.equal(nxt["agents", "observation"], sim.observe(state))
+        assert torch.allclose(nxt["agents", "reward"][..., 0].double(), reward, atol=1e-7)
+        td = nxt
+    assert bool(td["done"].all())
+    # the return is still <Pi/N>
+    assert torch.allclose(total[:, 0], sim.productivity(state).mean(1), atol=1e-12)
+
+
+def test_bad_decision_steps():
+    with pytest.raises(ValueError, match="decision_steps=0 out of range"):
+        SacrificeEnv(batch_size=1, preset="meanfield", decision_steps=0)

@@ -17,7 +17,7 @@ from train.policy import LearnedPolicy
 # An easy setting: 6 robots for 4 s of paper_abm (tau_L = 3.46 s). Switching at random
 # throws the swarm into PL_dagger; keeping every DR a DR is worth about 0.87.
 EASY = ["--preset", "paper_abm", "--set", "T=4.0", "--set", "N=6", "--num-envs", "8",
-        "--lr", "3e-3", "--minibatch", "400"]
+        "--lr", "3e-3", "--minibatch", "400", "--train-set", "initial_state=paper"]
 
 
 class UniformRandom(Policy):
@@ -193,10 +193,19 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
             "--eval-runs", "2"]
     for seed in (0, 1):
         train_point("mappo", "meanfield", 0.3, seed, tmp_path / "policies", tmp_path / "w", fast)
+    from baselines import feedback
+
     monkeypatch.setattr(learned, "EVAL_RUNS", 3)
+    monkeypatch.setattr(learned, "SEARCH_RUNS", 1)
+    monkeypatch.setattr(feedback, "SWITCH_RATES", (1.0,))
+    monkeypatch.setattr(feedback, "COUNTS", (0.0, float("inf")))
     rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"))
     by = {r["strategy"]: r for r in rows}
-    assert set(by) == {"optimal_fixed", "individual", "adaptive", "mappo"}  # no IPPO trained
+    # every baseline and MAPPO; no IPPO trained
+    assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
+                       "mappo"}
+    assert by["feedback"]["parameters"].startswith("switch_rate=1 ")
+    assert by["best_fixed_sim"]["parameters"].startswith("n_pl=")
     opt = float(analytic_optimum(30, 0.04, 0.3, 100.0).productivity)
     assert all(r["optimum"] == opt for r in rows)
     mappo = by["mappo"]

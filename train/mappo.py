@@ -30,10 +30,11 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor
+from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
+from sacrifice_env.config import steps_for
 from sacrifice_env.evaluate import evaluate
 from sacrifice_env.outputs import write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
@@ -45,6 +46,10 @@ class Args:
     """config preset of the training env"""
     set: list[str] = field(default_factory=list)
     """config overrides FIELD=VALUE (repeatable)"""
+    train_set: list[str] = field(default_factory=lambda: ["initial_state=random"])
+    """overrides FIELD=VALUE of the training env only, on top of --set (repeatable; the
+    default draws a random initial state at every reset; the policy is still evaluated on
+    the paper's start). --train-set r_int_range=(0.01,100) randomises r_int per swarm"""
     mappo: bool = True
     """centralised critic (MAPPO); --no-mappo gives IPPO"""
     seed: int = 0
@@ -73,8 +78,21 @@ class Args:
     """entropy bonus coefficient"""
     hidden: int = 64
     """units in each of the two hidden layers"""
+    critic_input: str = "mean"
+    """what MAPPO's centralised critic reads: "mean" the swarm's mean observation (the
+    fractions of robots in each mode, the mean rates: the counts the team's value depends
+    on, whatever the robots' order), "concat" every robot's observation side by side.
+    IPPO's critic reads the robot's own observation either way"""
     switch_prior: float = 0.01
     """probability of switching per step of the untrained actor (its output bias)"""
+    obs_scale: str = "count"
+    """how the windowed rates enter the networks: "count" log1p(rate * tau_window), the
+    log of the window's count; "log1p" log1p(rate), which is about the rate itself (the
+    rates are 0.0003-0.1/s in meanfield, so nearly invisible)"""
+    decision_every: float = 0.0
+    """seconds between the robots' decisions (0: every step): the env steps that many
+    seconds per action, a switch acting at once and the modes kept in between, and the
+    trained policy acts on the same grid when evaluated"""
     eval_every: int = 0
     """evaluate the policy with the shared harness every this many iterations (0: never)"""
     eval_runs: int = 64
@@ -97,21 +115,51 @@ RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")
 ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fraction"]
 
 
+OBS_SCALES = ("count", "log1p")
+
+
+CRITIC_INPUTS = ("mean", "concat")
+
+
+class SwarmMeanCritic(nn.Module):
+    """A centralised value from the swarm's mean (scaled) observation: an MLP on the
+    mean over robots, the one value given to every robot, (..., N, 1)."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.mlp = MLP(in_features=OBS_DIM, out_features=1, depth=2, num_cells=hidden,
+                       activation_class=nn.Tanh)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        value = self.mlp(obs.mean(dim=-2, keepdim=True))
+        return value.expand(*obs.shape[:-1], 1)
+
+
 class ObsScale(nn.Module):
     """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
-    then the columns in ``keep`` (all of them by default)."""
+    each first multiplied by ``rate_scale`` (seconds), then the columns in ``keep`` (all of
+    them by default)."""
 
-    def __init__(self, keep: list[int] | None = None) -> None:
+    def __init__(self, keep: list[int] | None = None, rate_scale: float = 1.0) -> None:
         super().__init__()
         self.keep = keep
+        self.rate_scale = rate_scale
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = obs.clone()
-        out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS])
+        out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS] * self.rate_scale)
         return out if self.keep is None else out[..., self.keep]
 
 
-def build_modules(N: int, args: Args):
+def rate_scale(args: Args, window: float) -> float:
+    """The factor on the rates before log1p: the window (s) for "count", else 1."""
+    return window if args.obs_scale == "count" else 1.0
+
+
+def build_modules(N: int, args: Args, window: float = 1.0):
+    """Actor and critic; ``window`` is the config's tau_window (s), which the "count"
+    observation scaling multiplies the rates by."""
+    scale = rate_scale(args, window)
     torch.manual_seed(args.seed)
     policy_mlp = MultiAgentMLP(
         n_agent_inputs=len(ACTOR_COLUMNS), n_agent_outputs=2, n_agents=N, centralised=False,
@@ -122,7 +170,7 @@ def build_modules(N: int, args: Args):
         last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
         logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
         policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
-    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS), policy_mlp)
+    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS, scale), policy_mlp)
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=[("agents", "observation")],
                          out_keys=[("agents", "logits")]),
@@ -131,9 +179,13 @@ def build_modules(N: int, args: Args):
         log_prob_key=("agents", "action_log_prob"))
     # MAPPO: one value of the whole swarm from every robot's observation (MultiAgentMLP
     # computes it once and gives it to every agent); IPPO: each robot's own observation
-    critic_net = nn.Sequential(ObsScale(), MultiAgentMLP(
-        n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
-        share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh))
+    if args.mappo and args.critic_input == "mean":
+        value_net = SwarmMeanCritic(args.hidden)
+    else:
+        value_net = MultiAgentMLP(
+            n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
+            share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
+    critic_net = nn.Sequential(ObsScale(rate_scale=scale), value_net)
     critic = TensorDictModule(critic_net, in_keys=[("agents", "observation")],
                               out_keys=[("agents", "state_value")])
     return actor, critic
@@ -145,24 +197,29 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         flag = "--" + f.name.replace("_", "-")
         if f.type in ("bool", bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
-                                help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
+                                help=f"{_help(f.name)} (default {f.default})")
         elif f.name == "preset":
             parser.add_argument(flag, choices=sorted(PRESETS), default=f.default,
-                                help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
-        elif f.name == "set":
-            parser.add_argument(flag, action="append", default=[], metavar="FIELD=VALUE",
-                                help=Args.__doc_fields__[f.name])
+                                help=f"{_help(f.name)} (default {f.default})")
+        elif f.name in ("set", "train_set"):
+            parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
+                                help=_help(f.name))
+        elif f.name in ("obs_scale", "critic_input"):
+            choices = OBS_SCALES if f.name == "obs_scale" else CRITIC_INPUTS
+            parser.add_argument(flag, choices=choices, default=f.default,
+                                help=f"{_help(f.name)} (default {f.default})")
         else:
             cast = {"int": int, "float": float, "str": str}[f.type]
             parser.add_argument(flag, type=cast, default=f.default,
-                                help=f"{Args.__doc_fields__[f.name]} (default {f.default})")
-    args = Args(**vars(parser.parse_args(argv)))
+                                help=f"{_help(f.name)} (default {f.default})")
+    parsed = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
+    args = Args(**parsed)
     for name in ("num_envs", "total_iters", "epochs", "minibatch", "hidden", "checkpoint_every",
                  "eval_runs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.eval_every < 0 or args.train_T < 0:
-        parser.error("--eval-every and --train-T must be >= 0")
+    if args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0:
+        parser.error("--eval-every, --train-T and --decision-every must be >= 0")
     if not 0 < args.switch_prior < 1:
         parser.error("--switch-prior must be in (0, 1)")
     # gamma < 1: the reward is scaled by (1 - gamma) so that values stay in [0, 1]
@@ -180,10 +237,23 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     return args
 
 
+def decision_steps(args: Args, dt: float) -> int:
+    """Core steps per decision."""
+    return max(1, steps_for(args.decision_every, dt)) if args.decision_every else 1
+
+
+def _help(name: str) -> str:
+    # argparse formats help with %, so a literal one must be doubled
+    return Args.__doc_fields__[name].replace("%", "%%")
+
+
 def _configs(args: Args):
     """The config the policy is for (and evaluated on), and the training env's config."""
     cfg = make_config(args.preset, **_overrides(args.set))
-    return cfg, (cfg.replace(T=args.train_T) if args.train_T else cfg)
+    train_fields = _overrides(args.train_set)
+    if args.train_T:
+        train_fields["T"] = args.train_T
+    return cfg, cfg.replace(**train_fields)
 
 
 def _field_docs() -> dict[str, str]:
@@ -227,8 +297,9 @@ def train(args: Args) -> list[dict]:
     """Run (or resume) training; returns the log rows of every iteration so far."""
     out = Path(args.out)
     cfg, train_cfg = _configs(args)
-    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg)
-    actor, critic = build_modules(cfg.N, args)
+    k = decision_steps(args, cfg.dt)
+    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=k)
+    actor, critic = build_modules(cfg.N, args, cfg.window)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy, normalize_advantage=True)
     # the advantages are normalised over robots as well as frames, on purpose: the robots
@@ -256,11 +327,12 @@ def train(args: Args) -> list[dict]:
     if start_iter >= args.total_iters:
         return rows
 
-    frames = args.num_envs * train_cfg.n_steps
-    # the team reward per step is dt/T times the not-lost fraction; times the steps per
-    # episode it is the fraction itself, and times (1 - gamma) the discounted return is a
-    # weighted mean of it, in [0, 1], which suits the critic's output
-    reward_scale = train_cfg.n_steps * (1.0 - args.gamma)
+    n_decisions = -(-train_cfg.n_steps // k)  # env steps per episode
+    frames = args.num_envs * n_decisions
+    # the team reward per decision is k dt/T times the not-lost fraction; times the
+    # decisions per episode it is the fraction itself, and times (1 - gamma) the discounted
+    # return is a weighted mean of it, in [0, 1], which suits the critic's output
+    reward_scale = n_decisions * (1.0 - args.gamma)
     env.set_seed(args.seed)
     collector = Collector(env, actor, frames_per_batch=frames,
                           total_frames=frames * (args.total_iters - start_iter),
@@ -278,8 +350,8 @@ def train(args: Args) -> list[dict]:
     for it, batch in enumerate(collector, start=start_iter):
         t0 = time.perf_counter()
         collect_seconds = t0 - t_collect
-        productivity = batch["next", "agents", "reward"].mean().item() * train_cfg.n_steps
-        steady = batch["next", "agents", "reward"][:, frames // args.num_envs // 2:]
+        productivity = batch["next", "agents", "reward"].mean().item() * n_decisions
+        steady = batch["next", "agents", "reward"][:, n_decisions // 2:]
         batch["next", "agents", "reward"] = batch["next", "agents", "reward"] * reward_scale
         with torch.no_grad():
             loss.value_estimator(batch, params=loss.critic_network_params,
@@ -303,7 +375,7 @@ def train(args: Args) -> list[dict]:
         collector.update_policy_weights_()
         train_seconds = time.perf_counter() - t0
         row = {"iteration": it + 1, "frames": (it + 1) * frames, "productivity": productivity,
-               "steady_productivity": steady.mean().item() * train_cfg.n_steps,
+               "steady_productivity": steady.mean().item() * n_decisions,
                **{k: v / n_updates for k, v in totals.items()},
                "loss_before": loss_before, "loss_after": _batch_loss(loss, buffer),
                "collect_fps": frames / collect_seconds, "train_fps": frames * args.epochs
@@ -354,7 +426,8 @@ def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
     iteration so that it draws nothing from the training's generators."""
     from .policy import ActorPolicy
 
-    result = evaluate(ActorPolicy(actor, cfg.N, name="learned"), cfg, args.eval_runs,
+    policy = ActorPolicy(actor, cfg.N, name="learned", decision_steps=decision_steps(args, cfg.dt))
+    result = evaluate(policy, cfg, args.eval_runs,
                       seed=10_000 + iteration)
     s = result.steady_summary
     return {"eval_steady": s.mean, "eval_ci95": s.ci95}

@@ -9,7 +9,7 @@ import torch
 from baselines import Policy
 from sacrifice_env import SwarmConfig
 
-from .mappo import Args, build_modules
+from .mappo import Args, build_modules, decision_steps
 
 
 class ActorPolicy(Policy):
@@ -17,14 +17,20 @@ class ActorPolicy(Policy):
 
     By default it samples its actions, as it did in training: a learned rule that switches
     with a small probability per step (a rate) does not switch at all when made greedy.
-    ``greedy=True`` takes the most probable action instead."""
+    ``greedy=True`` takes the most probable action instead. A policy trained with
+    decisions every ``decision_steps`` steps decides on the same grid (the first step
+    after ``reset`` and every ``decision_steps`` calls of ``act`` after it) and keeps its
+    mode in between."""
 
     reads_observation = True
 
-    def __init__(self, actor, N: int, name: str = "learned", greedy: bool = False) -> None:
+    def __init__(self, actor, N: int, name: str = "learned", greedy: bool = False,
+                 decision_steps: int = 1) -> None:
         self.N = N
         self.name = name
         self.greedy = greedy
+        self.decision_steps = decision_steps
+        self._calls = 0
         self._net = actor.module[0].module  # the logits network inside the actor
         self._generator: torch.Generator | None = None
 
@@ -32,9 +38,13 @@ class ActorPolicy(Policy):
         if cfg.N != self.N:
             raise ValueError(f"this policy was trained for N={self.N} robots, the config has N={cfg.N}")
         self._generator = generator
+        self._calls = 0
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
+        calls, self._calls = self._calls, self._calls + 1
+        if calls % self.decision_steps:
+            return torch.zeros(obs.shape[:2], dtype=torch.bool, device=obs.device)
         if next(self._net.parameters()).device != obs.device:
             self._net.to(obs.device)
         logits = self._net(obs)
@@ -56,8 +66,12 @@ class LearnedPolicy(ActorPolicy):
         if not path.is_file():
             raise ValueError(f"policy file {str(path)!r} not found")
         saved = torch.load(path, weights_only=False, map_location="cpu")
-        self.args = Args(**saved["args"])
+        # policies saved before these options existed scaled the rates by log1p alone and
+        # trained on the paper's start
+        args = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat", **saved["args"]}
+        self.args = Args(**args)
         self.config = saved["config"]
-        actor, _ = build_modules(self.config["N"], self.args)
+        window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
+        actor, _ = build_modules(self.config["N"], self.args, window)
         actor.load_state_dict(saved["actor"])
         super().__init__(actor, self.config["N"], "mappo" if self.args.mappo else "ippo", greedy)
