@@ -59,12 +59,11 @@ def _grid() -> dict[str, tuple[float, ...]]:
     return R_INT
 
 
-def _point(preset: str, r_int: float, policies: str) -> list[dict]:
+def _point(preset: str, r_int: float, policies: str, search_cache: str | None = None) -> list[dict]:
     """Every strategy at one (preset, r_int), in a worker process."""
     import torch
 
     from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
-    from baselines.feedback import search as feedback_search
     from train.policy import LearnedPolicy
     from train.sweep import run_name
 
@@ -80,7 +79,7 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
                                                          ALPHA[preset])),
     }
     rows = []
-    found = feedback_search(cfg, runs=4, top=12, confirm_runs=32, seed=SEARCH_SEED)
+    found = feedback_policy(cfg, search_cache)
     n_best = best_fixed_by_simulation(cfg)
     baselines = {"optimal_fixed": OptimalFixed(), "individual": IndividualSwitching(),
                  "adaptive": AdaptiveSwitching(alpha=ALPHA[preset], rate="all"),
@@ -103,6 +102,56 @@ def _point(preset: str, r_int: float, policies: str) -> list[dict]:
         seeds = [f.stem.removeprefix(prefix) for f in files]
         rows.append({**_row(base, algo, float("nan"), per_seed, seeds), "parameters": ""})
     return rows
+
+
+# the feedback rule's search per preset (runs per set, best sets rerun, their runs): a
+# paper_abm episode is 10,000 steps and its runs vary little, so it runs fewer
+FEEDBACK_SEARCH = {"meanfield": (4, 12, 32), "paper_abm": (2, 12, 16)}
+
+
+def feedback_policy(cfg, cache: str | None):
+    """The feedback rule of :func:`baselines.feedback.search` on ``cfg``, read from the
+    ``cache`` CSV when it holds this (preset, r_int), else searched (seed ``SEARCH_SEED``)
+    and added to it. Deleting the file makes ``sacrifice reproduce`` search again."""
+    from baselines.feedback import FeedbackSwitching, search
+
+    key = (cfg.preset, f"{cfg.r_int:g}")
+    if cache is not None and Path(cache).exists():
+        for row in read_csv(cache):
+            if (row["preset"], row["r_int"]) == key:
+                return search_result(FeedbackSwitching(float(row["switch_rate"]),
+                                                       float(row["dr_below"]),
+                                                       float(row["pl_below"])))
+    runs, top, confirm = FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"])
+    found = search(cfg, runs=runs, top=top, confirm_runs=confirm, seed=SEARCH_SEED)
+    if cache is not None:
+        _add_to_cache(Path(cache), key, found)
+    return found
+
+
+def search_result(policy):
+    from baselines.feedback import SearchResult
+
+    return SearchResult(policy, float("nan"), 0)
+
+
+def _add_to_cache(path: Path, key, found) -> None:
+    import fcntl
+
+    # the points of one reproduce run in parallel processes: one writer at a time
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = read_csv(path) if path.exists() else []
+        p = found.policy
+        rows.append({"preset": key[0], "r_int": key[1], "switch_rate": repr(p.switch_rate),
+                     "dr_below": repr(p.dr_below), "pl_below": repr(p.pl_below),
+                     "search_steady": f"{found.steady:.5f}", "candidates": found.candidates})
+        rows.sort(key=lambda r: (r["preset"], float(r["r_int"])))
+        prov = (f"baselines.feedback.search per (preset, r_int), seed {SEARCH_SEED} "
+                f"(runs, best, their runs per preset: {FEEDBACK_SEARCH}); read back by "
+                f"sacrifice reproduce, delete to search again; commit {commit()}")
+        write_atomic(path, csv_text(rows, prov))
+    path.with_suffix(".lock").unlink(missing_ok=True)
 
 
 SEARCH_RUNS = 16  # runs per N_PL in the search for the best fixed configuration
@@ -146,7 +195,8 @@ def learned(out: Path, policies: Path | None = None) -> dict[str, list[dict]]:
     workers = max(1, min(len(points), os.cpu_count() or 1))
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(_point, p, r, str(policies)) for p, r in points]
+        cache = str(out / "feedback_search.csv")
+        futures = [pool.submit(_point, p, r, str(policies), cache) for p, r in points]
         results = [f.result() for f in futures]
     by_preset: dict[str, list[dict]] = {p: [] for p in PRESETS}
     for (p, _), rows in zip(points, results):

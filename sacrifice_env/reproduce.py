@@ -311,6 +311,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `learned_meanfield.csv`, `learned_paper_abm.csv`, `fig4b_learned.png` | every learned "
         "policy and baseline simulated over the sweep's r_int (steady state, 64 runs per policy), "
         "with the analytic curves: Fig. 4b with the learned points on it |",
+        "| `feedback_search.csv` | the feedback rule's parameters per sweep point, found by "
+        "`baselines.feedback.search` on its own seeds; `sacrifice reproduce` reads them back "
+        "(delete the file to search again) |",
         "| `hardware.csv`, `hardware_runs.csv`, `hardware_break.csv` | paper section 6 on the "
         "cylinder (`sacrifice hardware`): the formation and ten-walker experiments per strategy, "
         "every run's productivity, and the communication break's hysteresis over 10 recorded runs |",

@@ -64,7 +64,13 @@ far / steps in the episode: its final value is the robot's share of the return).
 Starting state
 --------------
 t = 0; the robots of ``initial_pl`` are PL, the others DR with zero error (not lost);
-empty interaction windows.
+empty interaction windows (``initial_state="paper"``, the default and the start of every
+evaluation in the project). For training, two reset distributions are drawn anew at every
+``reset`` from the env's generator: ``initial_state="random"`` gives each episode a number
+of PLs uniform on 0 .. round(random_pl_max * N) (which robots, at random) and makes each DR
+lost with a probability drawn uniformly on [0, 1]; ``r_int_range=(low, high)`` draws the
+episode's r_int log-uniformly from the range (well-mixed interactions only). ``reset``
+takes no ``options``.
 
 Episode end
 -----------
@@ -78,7 +84,7 @@ Arguments
 ``parallel_env(preset="paper_abm", render_mode=None, device="cpu", **fields)``: any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
-initial_pl, reward``, and for the spatial model ``trajectories, placement, sensor_height,
+initial_pl, reward, initial_state, random_pl_max, r_int_range``, and for the spatial model ``trajectories, placement, sensor_height,
 sensing_range, body_radius, detection_rate, comm_off``) overrides the preset. With
 ``placement="random"`` every ``reset`` draws a new placement of the trajectories (an angle
 about the axis and a shift along it per robot) from the env's generator.
@@ -92,7 +98,8 @@ Version history
 ---------------
 - v0: first release (well-mixed model). Later added without changing the well-mixed
   dynamics: the spatial model (drift loss, spatial interactions, presets ``cylinder10``
-  and ``formation3``) and the rgb_array / human renderings.
+  and ``formation3``), the rgb_array / human renderings, and the reset distributions
+  (``initial_state``, ``r_int_range``; their defaults are the old start).
 """
 
 from __future__ import annotations

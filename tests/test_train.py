@@ -17,7 +17,7 @@ from train.policy import LearnedPolicy
 # An easy setting: 6 robots for 4 s of paper_abm (tau_L = 3.46 s). Switching at random
 # throws the swarm into PL_dagger; keeping every DR a DR is worth about 0.87.
 EASY = ["--preset", "paper_abm", "--set", "T=4.0", "--set", "N=6", "--num-envs", "8",
-        "--lr", "3e-3", "--minibatch", "400", "--train-set", "initial_state=paper"]
+        "--lr", "3e-3", "--minibatch", "400"]
 
 
 class UniformRandom(Policy):
@@ -221,3 +221,28 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
     assert "not trained" in text  # IPPO
     assert "2 mappo meanfield | 1 x 20" in text  # the training-cost table, from the logs
+
+
+def test_a_policy_trained_with_a_decision_interval_acts_only_on_its_grid():
+    from train.mappo import Args, build_modules
+    from train.policy import ActorPolicy
+
+    cfg = make_config("meanfield", N=5)
+    actor, _ = build_modules(5, Args(switch_prior=0.999))
+    policy = ActorPolicy(actor, 5, decision_steps=4)
+    policy.reset(cfg, 64, torch.Generator().manual_seed(0))
+    obs = torch.zeros(64, 5, len(OBS_FIELDS))
+    acted = [bool(policy.act(obs).any()) for _ in range(12)]
+    assert acted == [k % 4 == 0 for k in range(12)]
+    policy.reset(cfg, 64, torch.Generator().manual_seed(0))  # reset restarts the grid
+    assert bool(policy.act(obs).any())
+
+
+def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
+    rows = train(parse_args(["--preset", "meanfield", "--set", "T=20.0", "--set", "N=5",
+                             "--num-envs", "2", "--total-iters", "1", "--decision-every", "2",
+                             "--out", str(tmp_path)]))
+    # 20 s of 2 s decisions: 10 frames per swarm
+    assert rows[0]["frames"] == 20
+    policy = LearnedPolicy(tmp_path / "policy.pt")
+    assert policy.decision_steps == 8 and policy.args.obs_scale == "count"

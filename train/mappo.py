@@ -46,10 +46,10 @@ class Args:
     """config preset of the training env"""
     set: list[str] = field(default_factory=list)
     """config overrides FIELD=VALUE (repeatable)"""
-    train_set: list[str] = field(default_factory=lambda: ["initial_state=random"])
-    """overrides FIELD=VALUE of the training env only, on top of --set (repeatable; the
-    default draws a random initial state at every reset; the policy is still evaluated on
-    the paper's start). --train-set r_int_range=(0.01,100) randomises r_int per swarm"""
+    train_set: list[str] = field(default_factory=list)
+    """overrides FIELD=VALUE of the training env only, on top of --set (repeatable): e.g.
+    initial_state=random for a random start at every reset, r_int_range=(0.01,100) for a
+    random r_int per swarm; the policy is still evaluated on the --set config"""
     mappo: bool = True
     """centralised critic (MAPPO); --no-mappo gives IPPO"""
     seed: int = 0

@@ -74,4 +74,5 @@ class LearnedPolicy(ActorPolicy):
         window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
         actor, _ = build_modules(self.config["N"], self.args, window)
         actor.load_state_dict(saved["actor"])
-        super().__init__(actor, self.config["N"], "mappo" if self.args.mappo else "ippo", greedy)
+        super().__init__(actor, self.config["N"], "mappo" if self.args.mappo else "ippo", greedy,
+                         decision_steps(self.args, self.config["dt"]))

@@ -44,7 +44,10 @@ SETTINGS = {
     "meanfield": ["--train-T", "250", "--num-envs", "32", "--total-iters", "25"],
     "paper_abm": ["--train-T", "40", "--num-envs", "16", "--total-iters", "25"],
 }
-COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard"]
+# The committed policies were trained before the rate scaling and the swarm-mean critic
+# became train.mappo's defaults: these flags keep the sweep reproducing them exactly.
+COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
+          "--obs-scale", "log1p", "--critic-input", "concat"]
 
 # The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
 # MAPPO only, its policies in results/policies/cylinder10/. 100 s training episodes are
