@@ -230,7 +230,14 @@ class Simulator:
             raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
         return self._fresh(B, generator, initial_pl, self.r_int)
 
-    def _fresh(self, B, generator, initial_pl, r_int) -> SwarmState:
+    def _fresh(
+        self,
+        B: int,
+        generator: torch.Generator | None,
+        initial_pl: torch.Tensor | None,
+        r_int: torch.Tensor | None,
+    ) -> SwarmState:
+        """:meth:`init` without its checks; ``r_int`` the (B,) fixed rates, if any."""
         N, W, dev = self.cfg.N, self._W, self.device
         if initial_pl is not None:
             initial_pl = torch.as_tensor(initial_pl, dtype=torch.bool, device=dev)

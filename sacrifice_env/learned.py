@@ -8,7 +8,8 @@ episode (steady state: the last half). Learned policies act by sampling, as in t
 The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
 95% interval; the per-seed means are kept as well, so the spread between seeds shows.
 
-Writes ``learned_<preset>.csv`` and ``fig4b_learned.png``; part of ``sacrifice reproduce``.
+Writes ``learned_<preset>.csv``, ``fig4b_learned.png`` and, from the training logs'
+periodic evaluations, ``learning_curves.png``; part of ``sacrifice reproduce``.
 """
 
 from __future__ import annotations
@@ -209,6 +210,7 @@ def learned(out: Path, policies: Path | None = None) -> dict[str, list[dict]]:
                 f"(rate=all); policies from {policies}; commit {commit()}")
         write_atomic(out / f"learned_{p}.csv", csv_text(rows, prov))
     plot(out)
+    plot_curves(out)
     print(f"learned policies: {len(points)} points in {time.perf_counter() - start:.1f} s")
     return by_preset
 
@@ -260,6 +262,63 @@ def plot(out: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="upper left")
     save_figure(fig, out / "fig4b_learned.png")
+    plt.close(fig)
+
+
+def curves(policies: Path, preset: str) -> dict[tuple[str, float], list[dict]]:
+    """The periodic evaluations of every training log of ``preset`` that has them, by
+    (algorithm, r_int): one list of rows (iteration, frames, seconds so far, evaluated
+    steady state / optimum) per training seed."""
+    out: dict[tuple[str, float], list[list[dict]]] = {}
+    for log in sorted(Path(policies).glob(f"*_{preset}_rint*_seed*.log.csv")):
+        algo = log.name.split("_", 1)[0]
+        r_int = float(log.name.split("_rint", 1)[1].split("_seed", 1)[0])
+        rows, seconds, points = read_csv(log), 0.0, []
+        for row in rows:
+            seconds += float(row["seconds"])
+            if row.get("eval_steady") and row.get("optimum") not in (None, "", "nan"):
+                points.append({"iteration": int(row["iteration"]), "frames": int(row["frames"]),
+                               "seconds": seconds,
+                               "ratio": float(row["eval_steady"]) / float(row["optimum"])})
+        if points:
+            out.setdefault((algo, r_int), []).append(points)
+    return out
+
+
+def first_at(points: list[dict], level: float) -> dict | None:
+    """The first periodic evaluation at or above ``level`` of the optimum, or None."""
+    return next((p for p in points if p["ratio"] >= level), None)
+
+
+def plot_curves(out: Path) -> None:
+    """learning_curves.png: evaluated steady state / optimum against frames, one panel per
+    (preset, algorithm), one line per r_int and training seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(p, a) for p in PRESETS for a in ALGOS
+              if any(k[0] == a for k in curves(out / "policies", p))]
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    for ax, (preset, algo) in zip(axes[0], panels):
+        data = {r: seeds for (a, r), seeds in curves(out / "policies", preset).items() if a == algo}
+        for i, (r, seeds) in enumerate(sorted(data.items())):
+            color = cmap(i / max(1, len(data) - 1))
+            for k, points in enumerate(seeds):
+                ax.plot([p["frames"] for p in points], [p["ratio"] for p in points], "-o",
+                        ms=3, color=color, alpha=0.8, label=f"r_int={r:g}" if k == 0 else None)
+        ax.axhline(0.95, color="k", ls=":", lw=1, label="0.95 of the optimum")
+        ax.set_xlabel("training frames (decisions of one swarm)")
+        ax.set_ylabel("evaluated steady state / analytic optimum")
+        ax.set_title(f"{algo.upper()} on {preset}", fontsize=10)
+        ax.set_ylim(0, 1.3)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    save_figure(fig, out / "learning_curves.png")
     plt.close(fig)
 
 
@@ -345,11 +404,29 @@ def readme_section(out: Path) -> list[str]:
                             for r in sorted({r for r, _ in table})
                             if (r, "best_fixed_sim") in table)))
         lines.append("")
+    for preset in PRESETS:
+        data = curves(out / "policies", preset)
+        if not data:
+            continue
+        lines += [f"Time to 95% of the optimum on `{preset}` (`learning_curves.png`), from the "
+                  "periodic evaluations of the training logs: the first evaluation at or above "
+                  "0.95, frames and training seconds so far (collection + update), per seed:", "",
+                  "| algorithm | r_int | seeds at 0.95 | frames | seconds | last evaluation / optimum |",
+                  "|---|---|---|---|---|---|"]
+        for (algo, r), seeds in sorted(data.items()):
+            hits = [first_at(points, 0.95) for points in seeds]
+            frames = " ".join("-" if h is None else f"{h['frames']:,}" for h in hits)
+            secs = " ".join("-" if h is None else f"{h['seconds']:.0f}" for h in hits)
+            last = " ".join(f"{points[-1]['ratio']:.3f}" for points in seeds)
+            reached = sum(h is not None for h in hits)
+            lines.append(f"| {algo} | {r:g} | {reached} of {len(seeds)} | {frames} | {secs} | {last} |")
+        lines.append("")
     costs = training_costs(out / "policies")
     if costs:
         lines += ["Training cost, from the logs in `policies/` (collection + update; the periodic "
-                  "evaluations excluded), each run on one thread, two (at times three) runs "
-                  "at a time on the 2-core machine:", "",
+                  "evaluations excluded), each run on one thread, two or three processes (runs "
+                  "or the feedback search) at a time on the 2-core machine. Frames are the "
+                  "swarm's decisions: every step, or every 2 s for the recipe of issue #11:", "",
                   "| runs | iterations x frames | wall time per run, median (min-max) | "
                   "collection frames/s | update frames/s (x 4 epochs) |", "|---|---|---|---|---|"]
         for name, c in costs.items():

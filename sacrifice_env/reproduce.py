@@ -311,6 +311,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `learned_meanfield.csv`, `learned_paper_abm.csv`, `fig4b_learned.png` | every learned "
         "policy and baseline simulated over the sweep's r_int (steady state, 64 runs per policy), "
         "with the analytic curves: Fig. 4b with the learned points on it |",
+        "| `learning_curves.png` | every training log's periodic evaluations: evaluated "
+        "steady state / analytic optimum against training frames, per r_int and seed |",
         "| `feedback_search.csv` | the feedback rule's parameters per sweep point, found by "
         "`baselines.feedback.search` on its own seeds; `sacrifice reproduce` reads them back "
         "(delete the file to search again) |",

@@ -69,8 +69,8 @@ evaluation in the project). For training, two reset distributions are drawn anew
 ``reset`` from the env's generator: ``initial_state="random"`` gives each episode a number
 of PLs uniform on 0 .. round(random_pl_max * N) (which robots, at random) and makes each DR
 lost with a probability drawn uniformly on [0, 1]; ``r_int_range=(low, high)`` draws the
-episode's r_int log-uniformly from the range (well-mixed interactions only). ``reset``
-takes no ``options``.
+episode's r_int log-uniformly from the range (well-mixed interactions only). The
+``options`` of ``reset`` are not read.
 
 Episode end
 -----------

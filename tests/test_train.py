@@ -246,3 +246,29 @@ def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
     assert rows[0]["frames"] == 20
     policy = LearnedPolicy(tmp_path / "policy.pt")
     assert policy.decision_steps == 8 and policy.args.obs_scale == "count"
+
+
+def test_learning_curves_and_time_to_95_percent_from_the_training_logs(tmp_path):
+    from sacrifice_env import learned
+    from sacrifice_env.outputs import csv_text
+
+    policies = tmp_path / "policies"
+    policies.mkdir()
+    # two seeds at one point: the first reaches 0.95 of the optimum at iteration 10
+    for seed, evals in ((0, {5: 0.5, 10: 0.96, 15: 0.97}), (1, {5: 0.4, 10: 0.8, 15: 0.9})):
+        rows = [{"iteration": k, "frames": 100 * k, "seconds": 2.0, "collect_fps": 1.0,
+                 "train_fps": 1.0, "eval_steady": 0.2 * evals[k] if k in evals else "",
+                 "optimum": 0.2 if k in evals else ""} for k in range(1, 16)]
+        text = csv_text(rows, "test").split("\n", 1)[1]  # a log has no provenance line
+        (policies / f"mappo_meanfield_rint1_seed{seed}.log.csv").write_text(text)
+    data = learned.curves(policies, "meanfield")
+    assert list(data) == [("mappo", 1.0)]
+    first, second = data[("mappo", 1.0)]
+    assert [p["iteration"] for p in first] == [5, 10, 15]
+    hit = learned.first_at(first, 0.95)
+    assert hit["frames"] == 1000 and hit["seconds"] == 20.0
+    assert learned.first_at(second, 0.95) is None
+    learned.plot_curves(tmp_path)
+    assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
+    text = "\n".join(learned.readme_section(tmp_path))
+    assert "| mappo | 1 | 1 of 2 | 1,000 - | 20 - | 0.970 0.900 |" in text

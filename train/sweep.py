@@ -5,7 +5,7 @@
     .venv/bin/python -m train.sweep --preset cylinder10   # paper section 6.2, MAPPO
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
-:data:`SETTINGS`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
+:func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
 ``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
@@ -34,20 +34,38 @@ R_INT = {
 SEEDS = (0, 1, 2)
 ALGOS = ("mappo", "ippo")
 
-# Training settings per preset (train.mappo's flags). Short training episodes (the actor
-# never sees the time, so it transfers to the full T) and a long discount: the
-# re-localization penalty tau_p is 400 steps in meanfield and 500 in paper_abm (the
-# discount and the wide PPO clip are train.mappo's defaults).
-# Both are 32,000 frames (swarm-steps) an iteration; every run also evaluates itself on
-# full-length episodes every 10 iterations and logs to TensorBoard.
-SETTINGS = {
+# Training settings per (algorithm, preset), train.mappo's flags. meanfield MAPPO (issue
+# #11): whole 1000 s episodes from the paper's start, decisions every 2 s (500 an episode,
+# tau_p = 50 of them), a discount whose horizon is 200 decisions, and an untrained actor
+# that switches with probability 0.08 a decision (0.04/s, as the per-step prior did before);
+# 32 swarms make 16,000 frames an iteration. Evaluated on full episodes every 5 iterations.
+RECIPE = {
+    "meanfield": ["--train-T", "1000", "--num-envs", "32", "--total-iters", "25",
+                  "--decision-every", "2", "--gamma", "0.995", "--lmbda", "0.95",
+                  "--switch-prior", "0.08"],
+}
+COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
+RETRAINED = {("mappo", "meanfield")}
+
+# The settings of the policies committed before issue #11 (the others): short training
+# episodes (the actor never sees the time, so it transfers to the full T), a decision every
+# step, 32,000 frames (swarm-steps) an iteration, and the flags that keep train.mappo's
+# older rate scaling and critic, so that the sweep still reproduces them exactly.
+LEGACY = {
     "meanfield": ["--train-T", "250", "--num-envs", "32", "--total-iters", "25"],
     "paper_abm": ["--train-T", "40", "--num-envs", "16", "--total-iters", "25"],
 }
-# The committed policies were trained before the rate scaling and the swarm-mean critic
-# became train.mappo's defaults: these flags keep the sweep reproducing them exactly.
-COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
-          "--obs-scale", "log1p", "--critic-input", "concat"]
+LEGACY_COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
+                 "--obs-scale", "log1p", "--critic-input", "concat"]
+
+
+def settings(algo: str, preset: str) -> list[str]:
+    """train.mappo's flags for one (algorithm, preset) of the sweep."""
+    if (algo, preset) in RETRAINED:
+        return [*RECIPE[preset], *COMMON]
+    table = SPATIAL if preset in SPATIAL else LEGACY
+    return [*table[preset], *LEGACY_COMMON]
+
 
 # The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
 # MAPPO only, its policies in results/policies/cylinder10/. 100 s training episodes are
@@ -73,12 +91,10 @@ def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
     if target.exists():
         return target
     out = work / name
-    if r_int is None:
-        argv = ["--preset", preset, "--seed", str(seed), "--out", str(out), *SPATIAL[preset]]
-    else:
-        argv = ["--preset", preset, "--set", f"r_int={r_int!r}", "--seed", str(seed),
-                "--out", str(out), *SETTINGS[preset]]
-    argv += [*COMMON, *extra]
+    argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
+    if r_int is not None:
+        argv += ["--set", f"r_int={r_int!r}"]
+    argv += [*settings(algo, preset), *extra]
     if algo == "ippo":
         argv.append("--no-mappo")
     if (out / "checkpoint.pt").exists():
