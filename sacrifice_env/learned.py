@@ -41,9 +41,9 @@ FEEDBACK_NOTE = (
     "\"feedback\" is this project's rule beyond the paper (`baselines/feedback.py`): a lost "
     "DR switches at a fixed rate only while its effective rate is below one threshold, a PL "
     "switches back only while its own is below another. Its three parameters were found per "
-    "r_int by `baselines.feedback.search` (7 switching rates x 19 x 19 thresholds, 4 runs each, "
-    "the best 12 rerun on 32; seeds 1000-1001, never the evaluation's); rates in 1/s, per "
-    "r_int: {params}. \"best fixed (sim)\" is the N_PL whose fixed configuration simulates best "
+    "r_int by `baselines.feedback.search` (7 switching rates x 19 x 19 thresholds, {runs} runs "
+    "each, the best {top} rerun on {confirm}; seeds 1000-1001, never the evaluation's); rates "
+    "in 1/s, per r_int: {params}. \"best fixed (sim)\" is the N_PL whose fixed configuration simulates best "
     "(16 runs per N_PL, seed 1000), per r_int: {fixed}.")
 EVAL_RUNS = 64
 EVAL_SEED = 7
@@ -142,7 +142,8 @@ def _add_to_cache(path: Path, key, found) -> None:
     # the points of one reproduce run in parallel processes: one writer at a time
     with open(path.with_suffix(".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        rows = read_csv(path) if path.exists() else []
+        rows = [r for r in (read_csv(path) if path.exists() else [])
+                if (r["preset"], r["r_int"]) != key]
         p = found.policy
         rows.append({"preset": key[0], "r_int": key[1], "switch_rate": repr(p.switch_rate),
                      "dr_below": repr(p.dr_below), "pl_below": repr(p.pl_below),
@@ -397,8 +398,9 @@ def readme_section(out: Path) -> list[str]:
         lines.append("")
         lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))
         lines.append("")
+        runs, top, confirm = FEEDBACK_SEARCH[preset]
         lines.append(FEEDBACK_NOTE.format(
-            params="; ".join(f"{r:g}: {table[(r, 'feedback')]['parameters']}"
+            runs=runs, top=top, confirm=confirm, params="; ".join(f"{r:g}: {table[(r, 'feedback')]['parameters']}"
                              for r in sorted({r for r, _ in table}) if (r, "feedback") in table),
             fixed=", ".join(f"{r:g}: {table[(r, 'best_fixed_sim')]['parameters'].split('=')[1]}"
                             for r in sorted({r for r, _ in table})

@@ -116,8 +116,6 @@ ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fractio
 
 
 OBS_SCALES = ("count", "log1p")
-
-
 CRITIC_INPUTS = ("mean", "concat")
 
 
@@ -177,8 +175,9 @@ def build_modules(N: int, args: Args, window: float = 1.0):
         in_keys=[("agents", "logits")], out_keys=[("agents", "action")],
         distribution_class=torch.distributions.Categorical, return_log_prob=True,
         log_prob_key=("agents", "action_log_prob"))
-    # MAPPO: one value of the whole swarm from every robot's observation (MultiAgentMLP
-    # computes it once and gives it to every agent); IPPO: each robot's own observation
+    # MAPPO: one value of the whole swarm, from its mean observation or from every robot's
+    # observation (MultiAgentMLP computes it once and gives it to every agent); IPPO: each
+    # robot's own observation
     if args.mappo and args.critic_input == "mean":
         value_net = SwarmMeanCritic(args.hidden)
     else:
@@ -297,8 +296,8 @@ def train(args: Args) -> list[dict]:
     """Run (or resume) training; returns the log rows of every iteration so far."""
     out = Path(args.out)
     cfg, train_cfg = _configs(args)
-    k = decision_steps(args, cfg.dt)
-    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=k)
+    per_decision = decision_steps(args, cfg.dt)
+    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision)
     actor, critic = build_modules(cfg.N, args, cfg.window)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy, normalize_advantage=True)
@@ -327,7 +326,7 @@ def train(args: Args) -> list[dict]:
     if start_iter >= args.total_iters:
         return rows
 
-    n_decisions = -(-train_cfg.n_steps // k)  # env steps per episode
+    n_decisions = -(-train_cfg.n_steps // per_decision)  # env steps per episode
     frames = args.num_envs * n_decisions
     # the team reward per decision is k dt/T times the not-lost fraction; times the
     # decisions per episode it is the fraction itself, and times (1 - gamma) the discounted
