@@ -220,7 +220,9 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     expected = f"{mappo['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f}"
     assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
     assert "not trained" in text  # IPPO
-    assert "2 mappo meanfield | 1 x 20" in text  # the training-cost table, from the logs
+    # the training-cost table, from the logs: the sweep's meanfield MAPPO recipe decides every
+    # 2 s, so 2.5 s training episodes of 2 swarms are 4 frames
+    assert "2 mappo meanfield | 1 x 4" in text
 
 
 def test_a_policy_trained_with_a_decision_interval_acts_only_on_its_grid():
