@@ -9,7 +9,8 @@ import torch
 
 from sacrifice_env import SwarmConfig
 
-from .base import LOST, MODE_PL, RATE_ALL, RATE_EFFECTIVE, TIME_FRACTION, Policy, check_obs
+from .base import (LOST, MODE_PL, RATE_ALL, RATE_EFFECTIVE, TIME_FRACTION, Policy, check_obs,
+                   own_generator)
 
 RATES = ("all", "effective")
 
@@ -61,11 +62,7 @@ class AdaptiveSwitching(Policy):
         self._generator: torch.Generator | None = None
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
-        if generator is None:
-            # its own entropy, not torch's global generator, which the caller may be seeding
-            generator = torch.Generator()
-            generator.seed()
-        self._generator = generator
+        self._generator = own_generator(generator)
         self._alpha_dt = self.alpha * cfg.dt
         # time_fraction * T is the elapsed time; half a step of slack absorbs float32 rounding
         self._T = cfg.T

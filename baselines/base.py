@@ -56,6 +56,15 @@ class Policy:
         return f"{type(self).__name__}()"
 
 
+def own_generator(generator: torch.Generator | None) -> torch.Generator:
+    """``generator``, or one with its own entropy: never torch's global generator, which
+    the caller may be seeding."""
+    if generator is None:
+        generator = torch.Generator()
+        generator.seed()
+    return generator
+
+
 def check_obs(obs: torch.Tensor) -> None:
     """Raise ValueError unless ``obs`` is a (B, N, OBS_DIM) tensor."""
     if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] != OBS_DIM:

@@ -27,7 +27,7 @@ import torch
 
 from sacrifice_env import SwarmConfig
 
-from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs
+from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs, own_generator
 
 
 def _check_rate(name: str, value, allow_inf: bool) -> float:
@@ -58,10 +58,7 @@ class FeedbackSwitching(Policy):
         self._generator: torch.Generator | None = None
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
-        if generator is None:
-            generator = torch.Generator()
-            generator.seed()
-        self._generator = generator
+        self._generator = own_generator(generator)
         self._p = -math.expm1(-self.switch_rate * cfg.dt)
         self._dr, self._pl = self.dr_below, self.pl_below
 

@@ -114,6 +114,11 @@ class SwarmState:
         """The swarms at ``index`` (a slice or an index tensor), as a new state."""
         return SwarmState(**{f.name: getattr(self, f.name)[index].clone() for f in fields(self)})
 
+    def assign(self, index, other: SwarmState) -> None:
+        """Write ``other`` (one swarm per entry of ``index``) into the swarms at ``index``."""
+        for f in fields(self):
+            getattr(self, f.name)[index] = getattr(other, f.name)
+
 
 @dataclass
 class Draws:
@@ -318,8 +323,7 @@ class Simulator:
         fresh = self._fresh(rows.numel(), generator,
                             None if initial_pl is None else initial_pl[rows],
                             None if self.r_int is None else self.r_int[rows])
-        for f in fields(state):
-            getattr(state, f.name)[rows] = getattr(fresh, f.name)
+        state.assign(rows, fresh)
 
     def _random_modes(self, B: int, generator: torch.Generator):
         """Modes, errors and ages of ``initial_state="random"`` for B swarms."""

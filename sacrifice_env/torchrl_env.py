@@ -22,7 +22,6 @@ works on decisions a fixed interval apart, which shortens the horizon by k.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import torch
@@ -151,24 +150,23 @@ class SacrificeEnv(EnvBase):
         code = result.code
         if self.decision_steps > 1:
             reward = reward.clone()
+            keep = torch.zeros_like(switch)
             for _ in range(self.decision_steps - 1):
                 if bool(truncated.all()):
                     break
+                if not bool(truncated.any()):  # the usual case: every swarm steps on
+                    sub = self.sim.step(self._swarms, keep, self._generator)
+                    reward += sub.reward
+                    truncated, code = sub.truncated, sub.code
+                    continue
                 # a swarm that reached T stops there: step the others only
                 rows = (~truncated).nonzero().squeeze(1)
-                whole = rows.numel() == truncated.numel()
-                swarms = self._swarms if whole else self._swarms.select(rows)
-                keep = torch.zeros((rows.numel(), self.config.N), dtype=torch.bool,
-                                   device=self.device)
-                sub = self.sim.step(swarms, keep, self._generator)
-                if not whole:
-                    for f in dataclasses.fields(swarms):
-                        getattr(self._swarms, f.name)[rows] = getattr(swarms, f.name)
+                swarms = self._swarms.select(rows)
+                sub = self.sim.step(swarms, keep[rows], self._generator)
+                self._swarms.assign(rows, swarms)
                 reward[rows] += sub.reward
-                truncated = truncated.clone()
-                truncated[rows] = sub.truncated
-                code = code.clone()
-                code[rows] = sub.code
+                truncated, code = truncated.clone(), code.clone()
+                truncated[rows], code[rows] = sub.truncated, sub.code
         out = self._observation(code)
         out[("agents", "reward")] = reward.to(torch.float32).unsqueeze(-1)
         out.update(self._flags(truncated))
