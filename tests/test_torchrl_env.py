@@ -139,3 +139,27 @@ def test_decision_steps_act_once_then_keep_and_sum_the_rewards(k):
 def test_bad_decision_steps():
     with pytest.raises(ValueError, match="decision_steps=0 out of range"):
         SacrificeEnv(batch_size=1, preset="meanfield", decision_steps=0)
+
+
+def test_decision_steps_stop_each_swarm_at_its_own_end():
+    # swarm 1 restarts 2 core steps later than swarm 0, so it reaches T inside an env step
+    cfg = make_config("meanfield", T=2.5, initial_pl=5)
+    env = SacrificeEnv(batch_size=2, config=cfg, decision_steps=4)
+    env.set_seed(0)
+    td = env.reset()
+    env.sim.step(env._swarms, torch.zeros(2, cfg.N, dtype=torch.bool), env._generator)
+    env.sim.step(env._swarms, torch.zeros(2, cfg.N, dtype=torch.bool), env._generator)
+    env.sim.reset(env._swarms, torch.tensor([False, True]))
+    td = env._reset(td.set("_reset", torch.tensor([[False], [False]])))
+    done_at = [None, None]
+    for k in range(3):
+        td["agents", "action"] = torch.zeros(2, cfg.N, dtype=torch.long)
+        td = env.step(td)["next"]
+        for b in range(2):
+            if done_at[b] is None and bool(td["done"][b]):
+                done_at[b] = k
+                assert int(env._swarms.t[b]) == cfg.n_steps  # stopped exactly at T
+                assert (td["agents", "observation"][b, :, -1] == 1.0).all()
+    # swarm 0 (t = 2, 6, 10) ends with its second env step; swarm 1 (t = 0, 4, 8) inside
+    # its third, after two of the four core steps
+    assert done_at == [1, 2]
