@@ -274,3 +274,46 @@ def test_learning_curves_and_time_to_95_percent_from_the_training_logs(tmp_path)
     assert (tmp_path / "learning_curves.png").stat().st_size > 10_000
     text = "\n".join(learned.readme_section(tmp_path))
     assert "| mappo | 1 | 1 of 2 | 1,000 - | 20 - | 0.970 0.900 |" in text
+
+
+def test_the_action_mask_takes_pl_dagger_robots_out_of_the_policy_gradient():
+    from tensordict import TensorDict
+
+    from train.mappo import Args, build_modules
+
+    actor, _ = build_modules(4, Args(switch_prior=0.5))
+    obs = torch.rand(64, 4, len(OBS_FIELDS))
+    mask = torch.ones(64, 4, 2, dtype=torch.bool)
+    mask[:, :2, 1] = False  # robots 0 and 1 in PL_dagger: only "keep" allowed
+    td = actor(TensorDict({"agents": TensorDict({"observation": obs, "action_mask": mask},
+                                                batch_size=[64, 4])}, batch_size=[64]))
+    action, log_prob = td["agents", "action"], td["agents", "action_log_prob"]
+    assert not action[:, :2].any() and action[:, 2:].any()  # prior 0.5: free robots switch
+    assert torch.all(log_prob[:, :2] == 0)
+    # the masked robots' log-probabilities carry no gradient at all
+    log_prob[:, :2].sum().backward()
+    assert all(p.grad is None or not p.grad.any() for p in actor.parameters())
+    # without the mask the same robots would switch and carry the gradient
+    plain, _ = build_modules(4, Args(switch_prior=0.5, action_mask=False))
+    td = plain(TensorDict({"agents": TensorDict({"observation": obs}, batch_size=[64, 4])},
+                          batch_size=[64]))
+    assert td["agents", "action"][:, :2].any()
+
+
+def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
+    args = EASY + ["--set", "T=1.0", "--eval-every", "1", "--eval-runs", "4",
+                   "--lr", "3e-2"]
+    rows = train(parse_args(args + ["--total-iters", "4", "--select", "best",
+                                    "--out", str(tmp_path / "best")]))
+    scores = [r["eval_steady"] for r in rows]
+    chosen = scores.index(max(scores)) + 1
+    assert chosen < 4  # at this learning rate the actor overshoots after its best iteration
+    assert [r["selected"] for r in rows] == [int(i + 1 == chosen) for i in range(4)]
+    saved = torch.load(tmp_path / "best" / "policy.pt", weights_only=False)
+    assert saved["iteration"] == chosen
+    # training is deterministic: a run stopped at the chosen iteration ends with that actor
+    train(parse_args(args + ["--total-iters", str(chosen), "--out", str(tmp_path / "short")]))
+    short = torch.load(tmp_path / "short" / "policy.pt", weights_only=False)["actor"]
+    assert all(torch.equal(saved["actor"][k], short[k]) for k in short)
+    with pytest.raises(SystemExit):
+        parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations

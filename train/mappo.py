@@ -30,7 +30,7 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.modules import MLP, MultiAgentMLP, ProbabilisticActor
+from torchrl.modules import MLP, MaskedCategorical, MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
@@ -89,6 +89,11 @@ class Args:
     """how the windowed rates enter the networks: "count" log1p(rate * tau_window), the
     log of the window's count; "log1p" log1p(rate), which is about the rate itself (the
     rates are 0.0003-0.1/s in meanfield, so nearly invisible)"""
+    action_mask: bool = True
+    """train on the env's action mask (TorchRL's MaskedCategorical): a robot in PL_dagger,
+    whose action the env ignores, has the one action "keep" with probability 1, so its
+    sample adds nothing to the policy gradient instead of the team's advantage as noise.
+    The trained actor acts the same either way (the ignored actions change nothing)"""
     decision_every: float = 0.0
     """seconds between the robots' decisions (0: every step): the env steps that many
     seconds per action, a switch acting at once and the modes kept in between, and the
@@ -97,6 +102,10 @@ class Args:
     """evaluate the policy with the shared harness every this many iterations (0: never)"""
     eval_runs: int = 64
     """swarms per periodic evaluation (full-length episodes of the config)"""
+    select: str = "last"
+    """which actor becomes policy.pt: "last" the final one, "best" the one whose periodic
+    evaluation (--eval-every, on its own seeds) was highest, for runs that peak and then
+    drift; the log marks the chosen iteration"""
     tensorboard: bool = False
     """also log every row to TensorBoard, under out/tb"""
     checkpoint_every: int = 5
@@ -117,6 +126,7 @@ ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fractio
 
 OBS_SCALES = ("count", "log1p")
 CRITIC_INPUTS = ("mean", "concat")
+SELECTIONS = ("last", "best")
 
 
 class SwarmMeanCritic(nn.Module):
@@ -169,12 +179,16 @@ def build_modules(N: int, args: Args, window: float = 1.0):
         logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
         policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
     actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS, scale), policy_mlp)
+    if args.action_mask:
+        dist_keys = {"logits": ("agents", "logits"), "mask": ("agents", "action_mask")}
+        dist_class = MaskedCategorical
+    else:
+        dist_keys, dist_class = [("agents", "logits")], torch.distributions.Categorical
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=[("agents", "observation")],
                          out_keys=[("agents", "logits")]),
-        in_keys=[("agents", "logits")], out_keys=[("agents", "action")],
-        distribution_class=torch.distributions.Categorical, return_log_prob=True,
-        log_prob_key=("agents", "action_log_prob"))
+        in_keys=dist_keys, out_keys=[("agents", "action")], distribution_class=dist_class,
+        return_log_prob=True, log_prob_key=("agents", "action_log_prob"))
     # MAPPO: one value of the whole swarm, from its mean observation or from every robot's
     # observation (MultiAgentMLP computes it once and gives it to every agent); IPPO: each
     # robot's own observation
@@ -203,8 +217,9 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         elif f.name in ("set", "train_set"):
             parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
                                 help=_help(f.name))
-        elif f.name in ("obs_scale", "critic_input"):
-            choices = OBS_SCALES if f.name == "obs_scale" else CRITIC_INPUTS
+        elif f.name in ("obs_scale", "critic_input", "select"):
+            choices = {"obs_scale": OBS_SCALES, "critic_input": CRITIC_INPUTS,
+                       "select": SELECTIONS}[f.name]
             parser.add_argument(flag, choices=choices, default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         else:
@@ -219,6 +234,8 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0:
         parser.error("--eval-every, --train-T and --decision-every must be >= 0")
+    if args.select == "best" and not args.eval_every:
+        parser.error("--select best needs --eval-every > 0 (it picks among the evaluations)")
     if not 0 < args.switch_prior < 1:
         parser.error("--switch-prior must be in (0, 1)")
     # gamma < 1: the reward is scaled by (1 - gamma) so that values stay in [0, 1]
@@ -312,7 +329,7 @@ def train(args: Args) -> list[dict]:
     loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
 
-    start_iter, rows = 0, []
+    start_iter, rows, best = 0, [], None
     ckpt_path = out / "checkpoint.pt"
     ckpt = None
     if args.resume:
@@ -323,6 +340,7 @@ def train(args: Args) -> list[dict]:
         loss.load_state_dict(ckpt["loss"])
         optim.load_state_dict(ckpt["optim"])
         start_iter, rows = ckpt["iteration"], ckpt["log"]
+        best = ckpt.get("best")
     if start_iter >= args.total_iters:
         return rows
 
@@ -381,6 +399,9 @@ def train(args: Args) -> list[dict]:
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
             row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
+            if best is None or row["eval_steady"] > best["eval_steady"]:
+                best = {"iteration": it + 1, "eval_steady": row["eval_steady"],
+                        "actor": {k: v.clone() for k, v in actor.state_dict().items()}}
         rows.append(row)
         print(json.dumps(row))
         if logger is not None:
@@ -392,14 +413,21 @@ def train(args: Args) -> list[dict]:
             _save(ckpt_path, {"loss": loss.state_dict(), "optim": optim.state_dict(),
                               "env_rng": env._generator.get_state(),
                               "torch_rng": torch.get_rng_state(), "iteration": it + 1,
-                              "log": rows, "args": dataclasses.asdict(args)})
+                              "log": rows, "best": best, "args": dataclasses.asdict(args)})
             write_atomic(out / "log.csv", _csv(rows))
         if done:
             break
         t_collect = time.perf_counter()
     collector.shutdown()
-    _save(out / "policy.pt", {"actor": actor.state_dict(), "args": dataclasses.asdict(args),
-                              "config": dataclasses.asdict(cfg)})
+    chosen = rows[-1]["iteration"]
+    state = actor.state_dict()
+    if args.select == "best" and best is not None:
+        chosen, state = best["iteration"], best["actor"]
+    for row in rows:
+        row["selected"] = int(row["iteration"] == chosen)
+    write_atomic(out / "log.csv", _csv(rows))
+    _save(out / "policy.pt", {"actor": state, "args": dataclasses.asdict(args),
+                              "config": dataclasses.asdict(cfg), "iteration": chosen})
     return rows
 
 
@@ -453,7 +481,7 @@ def _baseline_row(cfg, args: Args) -> dict:
 # what may change between a run and its resumption: how far to go, how to checkpoint and
 # log, and how often to evaluate (evaluation draws from its own generator only)
 _RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out", "tensorboard",
-                      "eval_every", "eval_runs"}
+                      "eval_every", "eval_runs", "select"}
 
 
 def _check_resumable(saved: dict, args: Args) -> None:

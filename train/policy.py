@@ -67,8 +67,9 @@ class LearnedPolicy(ActorPolicy):
             raise ValueError(f"policy file {str(path)!r} not found")
         saved = torch.load(path, weights_only=False, map_location="cpu")
         # policies saved before these options existed scaled the rates by log1p alone and
-        # trained on the paper's start
-        args = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat", **saved["args"]}
+        # trained on the paper's start without the action mask
+        args = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
+                "action_mask": False, **saved["args"]}
         self.args = Args(**args)
         self.config = saved["config"]
         window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
