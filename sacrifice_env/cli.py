@@ -20,7 +20,7 @@ import numpy as np
 
 from . import analytic
 from .config import PRESETS, make_config
-from .outputs import commit, csv_text, write_atomic
+from .outputs import commit, csv_text, unwritable, write_atomic
 
 POLICIES = ("fixed", "optimal_fixed", "individual", "adaptive")
 
@@ -118,7 +118,14 @@ def _write_rows(args, rows: list[dict]) -> bool:
     commit) and print them as JSON with ``--json``; True when JSON was printed."""
     if args.out:
         command = "sacrifice " + " ".join(shlex.quote(a) for a in args.argv)
-        write_atomic(args.out, csv_text(rows, f"{command}; commit {commit()}"))
+        text = csv_text(rows, f"{command}; commit {commit()}")
+        try:
+            write_atomic(args.out, text)
+        except OSError as err:
+            # the work is done: hand the rows over rather than lose them
+            print(text, end="")
+            args.parser.exit(1, f"{args.parser.prog}: error: could not write --out "
+                                f"{args.out!r} ({err.strerror or err}); the CSV is above\n")
     if args.json:
         print(json.dumps(rows, indent=1))
     return args.json
@@ -307,10 +314,16 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["trajectories"]:
         from .trajectories import main as trajectories_main
 
-        trajectories_main(argv[1:])
+        trajectories_main(argv[1:], prog="sacrifice trajectories")
         return 0
     args = build_parser().parse_args(argv)
     args.argv = argv
+    # output paths are checked before any work starts, so that none is lost on the write
+    for name, folder in (("out", False), ("out_dir", True)):
+        path = getattr(args, name, None)
+        problem = path and unwritable(path, folder=folder)
+        if problem:
+            args.parser.error(f"--{name.replace('_', '-')}: {problem}")
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
         args.parser.error("--r-int-min must be below --r-int-max")
     return args.func(args)

@@ -30,6 +30,27 @@ def write_atomic(path: str | Path, data: str | bytes) -> None:
         raise
 
 
+def unwritable(path: str | Path, folder: bool = False) -> str | None:
+    """Why ``path`` (a file, or a folder with ``folder=True``) cannot be written, or None
+    when it can: checked before a long job starts, so that no finished work is lost on the
+    write. Folders that do not exist yet count as writable where they can be created."""
+    path = Path(path)
+    if not folder and path.is_dir():
+        return f"{str(path)!r} is a folder, not a file"
+    if folder and path.exists() and not path.is_dir():
+        return f"{str(path)!r} is a file, not a folder"
+    here = path if folder else path.parent
+    while not here.exists():
+        if here.is_symlink():  # a dangling link stands in the way of the folder
+            return f"{str(here)!r} is a broken link"
+        here = here.parent
+    if not here.is_dir():
+        return f"{str(here)!r} is a file, so no folder can be made under it"
+    if not os.access(here, os.W_OK | os.X_OK):
+        return f"no permission to write in {str(here)!r}"
+    return None
+
+
 def save_figure(fig, path: str | Path) -> None:
     """Save a matplotlib figure as PNG, atomically."""
     buf = io.BytesIO()

@@ -126,7 +126,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .outputs import write_atomic
+from .outputs import unwritable, write_atomic
 
 FORMAT = "sacrifice-trajectories/1"
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -698,10 +698,12 @@ def shipped_path() -> Path:
     return Path(__file__).parent / "data" / _SHIPPED
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    """Generate a dataset, save it, and print its loss statistics."""
+def main(argv: Sequence[str] | None = None,
+         prog: str = "python -m sacrifice_env.trajectories") -> None:
+    """Generate a dataset, save it, and print its loss statistics; ``prog`` is the command
+    that usage and error messages name."""
     parser = argparse.ArgumentParser(
-        prog="python -m sacrifice_env.trajectories",
+        prog=prog,
         description="Generate synthetic cylinder trajectories (the shipped cylinder10 is the "
         "default) and print how fast their dead reckoners get lost.",
     )
@@ -712,6 +714,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--duration", type=float, default=200.0, help="seconds")
     parser.add_argument("--dt", type=float, default=0.1, help="sample step, seconds")
     args = parser.parse_args(argv)
+    problem = unwritable(args.out)
+    if problem:
+        parser.error(f"--out: {problem}")
     try:
         data = generate(n_robots=args.robots, duration=args.duration, dt=args.dt, seed=args.seed)
     except ValueError as e:

@@ -61,8 +61,8 @@ def test_resume_gives_the_same_numbers_as_an_uninterrupted_run(tmp_path):
                                        "--resume"]))
     strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]  # noqa: E731
     assert strip(resumed) == strip(whole)
-    a = torch.load(tmp_path / "a" / "policy.pt", weights_only=False)["actor"]
-    b = torch.load(tmp_path / "b" / "policy.pt", weights_only=False)["actor"]
+    a = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)["actor"]
+    b = torch.load(tmp_path / "b" / "policy.pt", weights_only=True)["actor"]
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -89,7 +89,7 @@ def test_periodic_evaluation_logs_the_policy_and_its_references(tmp_path):
 def test_training_on_short_episodes_keeps_the_target_config(tmp_path):
     train(parse_args(EASY + ["--set", "T=2.0", "--train-T", "0.5", "--total-iters", "1",
                              "--out", str(tmp_path)]))
-    saved = torch.load(tmp_path / "policy.pt", weights_only=False)
+    saved = torch.load(tmp_path / "policy.pt", weights_only=True)
     assert saved["config"]["T"] == 2.0 and saved["args"]["train_T"] == 0.5
 
 
@@ -152,7 +152,7 @@ def test_bad_training_arguments_and_resume_without_checkpoint(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train_main(["--gamma", "1.5"])
     assert "--gamma must be in" in capsys.readouterr().err
-    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+    with pytest.raises(ValueError, match="no checkpoint"):
         train(parse_args(EASY + ["--resume", "--out", str(tmp_path)]))
 
 
@@ -309,11 +309,11 @@ def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
     chosen = scores.index(max(scores)) + 1
     assert chosen < 4  # at this learning rate the actor overshoots after its best iteration
     assert [r["selected"] for r in rows] == [int(i + 1 == chosen) for i in range(4)]
-    saved = torch.load(tmp_path / "best" / "policy.pt", weights_only=False)
+    saved = torch.load(tmp_path / "best" / "policy.pt", weights_only=True)
     assert saved["iteration"] == chosen
     # training is deterministic: a run stopped at the chosen iteration ends with that actor
     train(parse_args(args + ["--total-iters", str(chosen), "--out", str(tmp_path / "short")]))
-    short = torch.load(tmp_path / "short" / "policy.pt", weights_only=False)["actor"]
+    short = torch.load(tmp_path / "short" / "policy.pt", weights_only=True)["actor"]
     assert all(torch.equal(saved["actor"][k], short[k]) for k in short)
     with pytest.raises(SystemExit):
         parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations

@@ -19,6 +19,7 @@ import dataclasses
 import io
 import json
 import math
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -36,8 +37,10 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
 from sacrifice_env.config import steps_for
 from sacrifice_env.evaluate import evaluate
-from sacrifice_env.outputs import write_atomic
+from sacrifice_env.outputs import unwritable, write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
+
+from . import files
 
 
 @dataclass
@@ -250,6 +253,9 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         _configs(args)
     except ValueError as err:
         parser.error(str(err))
+    problem = unwritable(args.out, folder=True)
+    if problem:
+        parser.error(f"--out: {problem}")
     return args
 
 
@@ -334,12 +340,18 @@ def train(args: Args) -> list[dict]:
     ckpt = None
     if args.resume:
         if not ckpt_path.exists():
-            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt_path}")
-        ckpt = torch.load(ckpt_path, weights_only=False)
+            raise files.FileFormatError(f"--resume: no checkpoint at {str(ckpt_path)!r}")
+        ckpt = files.load(ckpt_path, "checkpoint")
         _check_resumable(ckpt["args"], args)
-        loss.load_state_dict(ckpt["loss"])
-        optim.load_state_dict(ckpt["optim"])
-        start_iter, rows = ckpt["iteration"], ckpt["log"]
+        files.check_fits(ckpt["loss"], loss.state_dict(), ckpt_path, "the networks' state")
+        try:
+            loss.load_state_dict(ckpt["loss"])
+            optim.load_state_dict(ckpt["optim"])
+            start_iter, rows = int(ckpt["iteration"]), list(ckpt["log"])
+        except (RuntimeError, KeyError, ValueError, TypeError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise files.FileFormatError(f"checkpoint file {str(ckpt_path)!r} does not fit "
+                                        f"these networks ({first})") from None
         best = ckpt.get("best")
     if start_iter >= args.total_iters:
         return rows
@@ -484,9 +496,25 @@ _RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out", "tenso
                       "eval_every", "eval_runs", "select"}
 
 
+# the values of options that older files do not record: what training did before they existed
+LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
+               "action_mask": False, "select": "last"}
+
+
+def saved_args(saved: dict, path) -> Args:
+    """The training arguments a policy or checkpoint file records, older files' missing
+    options filled with what training did before they existed."""
+    unknown = sorted(set(saved) - {f.name for f in dataclasses.fields(Args)})
+    if unknown:
+        raise files.FileFormatError(f"file {str(path)!r} records training options this "
+                                    f"version does not know: {', '.join(unknown)}")
+    return Args(**{**LEGACY_ARGS, **saved})
+
+
 def _check_resumable(saved: dict, args: Args) -> None:
-    changed = {k: (v, getattr(args, k)) for k, v in saved.items()
-               if k not in _RESUMABLE_CHANGES and getattr(args, k) != v}
+    old = saved_args(saved, Path(args.out) / "checkpoint.pt")
+    changed = {k: (getattr(old, k), getattr(args, k)) for k in saved
+               if k not in _RESUMABLE_CHANGES and getattr(args, k) != getattr(old, k)}
     if changed:
         detail = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in changed.items())
         raise ValueError(f"--resume with arguments that differ from the checkpoint's ({detail})")
@@ -501,7 +529,12 @@ def _batch_loss(loss: ClipPPOLoss, buffer: ReplayBuffer) -> float:
 
 
 def main(argv=None, prog: str = "python -m train.mappo") -> int:
-    train(parse_args(argv, prog))
+    args = parse_args(argv, prog)
+    try:
+        train(args)
+    except files.FileFormatError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -9,7 +9,8 @@ import torch
 from baselines import Policy
 from sacrifice_env import SwarmConfig
 
-from .mappo import Args, build_modules, decision_steps
+from . import files
+from .mappo import build_modules, decision_steps, saved_args
 
 
 class ActorPolicy(Policy):
@@ -63,17 +64,20 @@ class LearnedPolicy(ActorPolicy):
 
     def __init__(self, path: str | Path, greedy: bool = False) -> None:
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"policy file {str(path)!r} not found")
-        saved = torch.load(path, weights_only=False, map_location="cpu")
-        # policies saved before these options existed scaled the rates by log1p alone and
-        # trained on the paper's start without the action mask
-        args = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
-                "action_mask": False, **saved["args"]}
-        self.args = Args(**args)
+        # no code runs from the file: tensors, dicts, numbers and strings only
+        saved = files.load(path, "policy")
+        # policies saved before some options existed record none of them (LEGACY_ARGS)
+        self.args = saved_args(saved["args"], path)
         self.config = saved["config"]
-        window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
-        actor, _ = build_modules(self.config["N"], self.args, window)
-        actor.load_state_dict(saved["actor"])
-        super().__init__(actor, self.config["N"], "mappo" if self.args.mappo else "ippo", greedy,
-                         decision_steps(self.args, self.config["dt"]))
+        try:
+            N, dt = int(self.config["N"]), float(self.config["dt"])
+            window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
+            actor, _ = build_modules(N, self.args, window)
+            files.check_fits(saved["actor"], actor.state_dict(), path, "the actor")
+            actor.load_state_dict(saved["actor"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            raise files.FileFormatError(f"policy file {str(path)!r} does not hold an actor "
+                                        f"of train.mappo ({first})") from None
+        super().__init__(actor, N, "mappo" if self.args.mappo else "ippo", greedy,
+                         decision_steps(self.args, dt))

@@ -1,0 +1,76 @@
+"""Reading policy files and checkpoints without running anything they contain.
+
+Policies are the files people download and share, so they are read with
+``torch.load(weights_only=True)``: tensors, dicts, lists, numbers and strings only. A file
+that holds anything else (a pickled callable, a class instance) is refused before any of it
+runs. Every problem (missing, empty, truncated, not a torch file, the wrong kind of file)
+becomes one :class:`FileFormatError` naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+
+import torch
+
+
+class FileFormatError(ValueError):
+    """A policy file or checkpoint that cannot be used; the message names the file."""
+
+
+# what each kind of file must hold at its top level
+REQUIRED = {
+    "policy": ("actor", "args", "config"),
+    "checkpoint": ("loss", "optim", "env_rng", "torch_rng", "iteration", "log", "args"),
+}
+
+
+def load(path: str | Path, kind: str) -> dict:
+    """The dict saved in ``path``, a ``"policy"`` (``policy.pt``) or a ``"checkpoint"``
+    (``checkpoint.pt``) of ``train.mappo``, loaded on the CPU without unpickling code."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileFormatError(f"{kind} file {str(path)!r} not found")
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+    except pickle.UnpicklingError as err:
+        # weights_only refuses globals it does not know: the file wants to run code
+        reason = str(err).strip().splitlines()
+        detail = next((line for line in reason if "Unsupported global" in line), reason[0])
+        raise FileFormatError(
+            f"{kind} file {str(path)!r} holds objects other than tensors, numbers and "
+            f"strings, refused without loading them ({detail.strip()})") from None
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, KeyError,
+            IndexError, TypeError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise FileFormatError(f"{kind} file {str(path)!r} is not a file saved by "
+                              f"train.mappo ({first})") from None
+    if not isinstance(saved, dict):
+        raise FileFormatError(f"{kind} file {str(path)!r} holds a {type(saved).__name__}, "
+                              f"not the dict train.mappo saves")
+    missing = [k for k in REQUIRED[kind] if k not in saved]
+    if missing:
+        raise FileFormatError(f"{kind} file {str(path)!r} lacks {', '.join(map(repr, missing))}: "
+                              f"not a {kind} of train.mappo")
+    if not isinstance(saved["args"], dict):
+        raise FileFormatError(f"{kind} file {str(path)!r}: 'args' is not a dict")
+    return saved
+
+
+def check_fits(saved: dict, expected: dict, path: str | Path, what: str) -> None:
+    """Refuse a saved state dict whose names or shapes differ from the module's: some
+    modules would otherwise broadcast a wrong-shaped tensor into their parameters."""
+    if not isinstance(saved, dict):
+        raise FileFormatError(f"file {str(path)!r}: {what} is not a dict of tensors")
+    missing, extra = sorted(set(expected) - set(saved)), sorted(set(saved) - set(expected))
+    if missing or extra:
+        raise FileFormatError(f"file {str(path)!r}: {what} does not fit these networks "
+                              f"(missing {missing[:3]}, unexpected {extra[:3]})")
+    for name, tensor in expected.items():
+        value = saved[name]
+        if not isinstance(value, torch.Tensor) or value.shape != tensor.shape:
+            shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
+            raise FileFormatError(f"file {str(path)!r}: {what} {name!r} has shape {shape}, "
+                                  f"these networks need {tuple(tensor.shape)}")
