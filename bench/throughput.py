@@ -5,7 +5,9 @@
 Prints env-steps/s and agent-steps/s of ``sacrifice_v0.parallel_env`` at N=30 (actions
 precomputed, so the env is what is timed) and agent-steps/s of the batched core at N=30
 for B in {1, 64, 1024, 8192}, on the ``paper_abm`` preset with fixed roles (5 PLs) and
-with random switching. Also records the machine, thread count and package versions.
+with random switching; then what the input checks cost (the core's switch validation
+against ``validate=False``, the env's copy of its observations). Also records the machine,
+thread count and package versions.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def bench_pettingzoo(steps: int, repeats: int, switch_prob: float) -> list[float
     return rates[1:]
 
 
-def bench_core(B: int, steps: int, repeats: int, switch_prob: float) -> list[float]:
+def bench_core(B: int, steps: int, repeats: int, switch_prob: float,
+               validate: bool = True) -> list[float]:
     cfg = make_config("paper_abm", initial_pl=5)
     sim = Simulator(cfg)
     gen = torch.Generator().manual_seed(0)
@@ -53,7 +56,7 @@ def bench_core(B: int, steps: int, repeats: int, switch_prob: float) -> list[flo
             state = sim.init(B)
             start = time.perf_counter()
             for k in range(steps):
-                sim.step(state, plan[k % len(plan)], gen)
+                sim.step(state, plan[k % len(plan)], gen, validate=validate)
                 sim.observe(state)
             rates.append(B * cfg.N * steps / (time.perf_counter() - start))
     return rates[1:]
@@ -86,6 +89,34 @@ def main() -> None:
             med = statistics.median(rates)
             print(f"batched core step+observe, N=30, B={B:5d}, {label:9s}: "
                   f"{med / 1e6:8.2f} M agent-steps/s  ({med / (B * 30):10,.0f} steps/s)")
+    bench_checks(args.repeats, scale)
+
+
+def bench_checks(repeats: int, scale: float) -> None:
+    """What the input checks cost: the core's switch validation (on for every caller but
+    the env adapters) against its fast path, interleaved so that both see the same machine,
+    and the copies the PettingZoo env makes of what it returns, against its step."""
+    print()
+    for B in (1, 64):
+        steps = int({1: 4000, 64: 2000}[B] * scale)
+        on, off = [], []
+        for _ in range(repeats):
+            on += bench_core(B, steps, 1, 0.05, validate=True)
+            off += bench_core(B, steps, 1, 0.05, validate=False)
+        print(f"core switch check, B={B:3d}: validate=True {statistics.median(on) / 1e6:6.2f}, "
+              f"validate=False {statistics.median(off) / 1e6:6.2f} M agent-steps/s, "
+              f"ratio {statistics.median(on) / statistics.median(off):.3f}")
+    env = sacrifice_v0.parallel_env(preset="paper_abm", initial_pl=5)
+    env.reset(seed=0)
+    step_rate = statistics.median(bench_pettingzoo(int(4000 * scale), repeats, 0.05))
+    obs = env._obs
+    start = time.perf_counter()
+    n = 20000
+    for _ in range(n):
+        obs.copy()
+    copy_us = (time.perf_counter() - start) / n * 1e6
+    print(f"PettingZoo env: step {1e6 / step_rate:6.1f} us, of which the observation copy "
+          f"{copy_us:.2f} us ({copy_us * step_rate / 1e6:.1%})")
 
 
 if __name__ == "__main__":

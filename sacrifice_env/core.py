@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from enum import IntEnum
 
+import numpy as np
 import torch
 
 from .config import SwarmConfig
@@ -34,6 +35,23 @@ from .models import INTERACTION_MODELS, LOSS_MODELS
 
 # Internal modes; the four-valued AgentState adds the lost flag of dead reckoners.
 DR, PL_DAGGER, PL = 0, 1, 2
+
+
+SEED_MAX = 2**64 - 1  # the largest seed a torch.Generator takes
+
+
+def check_seed(seed, name: str = "seed") -> int | None:
+    """``seed`` as a plain int, or None; anything but None or a non-negative integer (a
+    Python or numpy int, not a bool) up to 2**64 - 1 is refused, as Gymnasium refuses it."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"{name}={seed!r} ({type(seed).__name__}): must be None or an int "
+                         f"in [0, 2**64 - 1]")
+    seed = int(seed)
+    if not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"{name}={seed} out of range: must be an int in [0, 2**64 - 1]")
+    return seed
 
 
 class AgentState(IntEnum):
@@ -173,6 +191,9 @@ class Simulator:
     ) -> None:
         """``r_int``, if given, is one interaction rate per swarm (1/s), replacing
         ``cfg.r_int``; the simulator then only runs batches of exactly that many swarms."""
+        if not isinstance(cfg, SwarmConfig):
+            raise ValueError(f"Simulator takes a SwarmConfig (make_config(preset, ...)), got "
+                             f"{type(cfg).__name__}")
         self.cfg = cfg
         self.device = torch.device(device)
         self.r_int = None
@@ -229,8 +250,9 @@ class Simulator:
         the trajectories (spatial interactions, ``placement="random"``), the rates of
         ``r_int_range`` and the random initial state; it is required when any applies.
         The draws come in that order."""
-        if not isinstance(B, int) or isinstance(B, bool) or B < 1:
+        if isinstance(B, (bool, np.bool_)) or not isinstance(B, (int, np.integer)) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
+        B = int(B)
         if self.r_int is not None and B != self.r_int.shape[0]:
             raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
         return self._fresh(B, generator, initial_pl, self.r_int)
@@ -365,13 +387,36 @@ class Simulator:
         return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid)
 
     def step(
-        self, state: SwarmState, switch: torch.Tensor, generator: torch.Generator
+        self, state: SwarmState, switch: torch.Tensor, generator: torch.Generator,
+        validate: bool = True,
     ) -> StepResult:
-        """Draw and apply one step; ``switch`` is B x N (bool or 0/1)."""
-        return self.apply(state, switch, self.draw(state, generator))
+        """Draw and apply one step; ``switch`` is a (B, N) tensor on the simulator's device,
+        bool or 0/1 numbers. It is checked before anything is drawn or changed;
+        ``validate=False`` skips the check, for callers that built it themselves."""
+        if validate:
+            self.check_switch(state, switch)
+        return self.apply(state, switch, self.draw(state, generator), validate=False)
 
-    def apply(self, state: SwarmState, switch: torch.Tensor, draws: Draws) -> StepResult:
-        """Advance every swarm of ``state`` by one step, in place (see the module doc)."""
+    def check_switch(self, state: SwarmState, switch) -> None:
+        """Refuse a switch tensor of the wrong type, shape, device or values."""
+        if not isinstance(switch, torch.Tensor):
+            raise ValueError(f"switch must be a torch.Tensor of shape ({state.batch_size}, "
+                             f"{self.cfg.N}), got {type(switch).__name__}")
+        if tuple(switch.shape) != (state.batch_size, self.cfg.N):
+            raise ValueError(f"switch has shape {tuple(switch.shape)}: must be "
+                             f"({state.batch_size}, {self.cfg.N}), one value per swarm and robot")
+        if switch.device != self.device:
+            raise ValueError(f"switch is on {switch.device}, the simulator on {self.device}")
+        if switch.dtype != torch.bool:
+            if switch.is_complex() or not bool(((switch == 0) | (switch == 1)).all()):
+                raise ValueError("switch must be bool or hold only 0 (keep) and 1 (switch)")
+
+    def apply(self, state: SwarmState, switch: torch.Tensor, draws: Draws,
+              validate: bool = True) -> StepResult:
+        """Advance every swarm of ``state`` by one step, in place (see the module doc);
+        ``switch`` is checked first as in :meth:`step` unless ``validate=False``."""
+        if validate:
+            self.check_switch(state, switch)
         s = state
         if switch.dtype != torch.bool:
             switch = switch.to(torch.bool)

@@ -69,8 +69,11 @@ evaluation in the project). For training, two reset distributions are drawn anew
 ``reset`` from the env's generator: ``initial_state="random"`` gives each episode a number
 of PLs uniform on 0 .. round(random_pl_max * N) (which robots, at random) and makes each DR
 lost with a probability drawn uniformly on [0, 1]; ``r_int_range=(low, high)`` draws the
-episode's r_int log-uniformly from the range (well-mixed interactions only). The
-``options`` of ``reset`` are not read.
+episode's r_int log-uniformly from the range (well-mixed interactions only). ``reset``
+reads no ``options`` (a dict with keys gives a warning naming them; anything but a dict or
+None is an error); its ``seed`` must be None or an int in [0, 2**64 - 1] (numpy ints
+too), as Gymnasium requires. The observations, infos and ``state()`` it and ``step``
+return are the caller's own arrays: writing into them changes nothing in the env.
 
 Episode end
 -----------
@@ -116,7 +119,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from . import render
 from .config import DEFAULT_PRESET, make_config
-from .core import OBS_DIM, AgentState, Simulator
+from .core import OBS_DIM, AgentState, Simulator, check_seed
 
 _STATE_CHARS = {
     AgentState.DR_NotLost: "n",
@@ -188,8 +191,15 @@ class SacrificeParallelEnv(ParallelEnv):
 
     @torch.inference_mode()
     def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = check_seed(seed)  # before anything changes
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+        if options:
+            # PettingZoo's API test passes an arbitrary key, so unknown keys warn, not raise
+            gymnasium.logger.warn(f"reset options {sorted(map(str, options))} are not read: "
+                                  "configure the env with its keywords (see the env card)")
         if seed is not None:
-            self._generator.manual_seed(int(seed))
+            self._generator.manual_seed(seed)
         self._state = self.sim.init(1, self._generator)
         self._done = False
         self.agents = self.possible_agents[:]
@@ -204,7 +214,7 @@ class SacrificeParallelEnv(ParallelEnv):
             raise ValueError("step() called after the episode was truncated: call reset()")
         switch = self._parse_actions(actions)
         self._switch.copy_(torch.from_numpy(switch).unsqueeze(0))
-        result = self.sim.step(self._state, self._switch, self._generator)
+        result = self.sim.step(self._state, self._switch, self._generator, validate=False)
         self._refresh(result.code)
         rewards = dict(zip(self.agents, result.reward[0].tolist()))
         truncated = bool(result.truncated[0])
@@ -222,7 +232,7 @@ class SacrificeParallelEnv(ParallelEnv):
             raise ValueError("state() called before reset()")
         if self._global is None:  # built on demand: most loops never ask for it
             self._global = self.sim.global_state(self._state, *self._obs_code)[0].numpy(force=True)
-        return self._global
+        return self._global.copy()  # the caller's own: writing into it changes nothing here
 
     @torch.inference_mode()
     def render(self) -> str | np.ndarray | None:
@@ -279,7 +289,8 @@ class SacrificeParallelEnv(ParallelEnv):
         self._prod = self.sim.productivity(self._state)[0].tolist()
 
     def _obs_dict(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.possible_agents, self._obs))
+        # rows of a copy: the caller may normalise them in place without touching the env
+        return dict(zip(self.possible_agents, self._obs.copy()))
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         gamma = self._obs[:, 0].tolist()

@@ -30,7 +30,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .config import SwarmConfig, make_config
-from .core import OBS_DIM, Simulator
+from .core import OBS_DIM, Simulator, check_seed
 
 
 class SacrificeEnv(EnvBase):
@@ -99,10 +99,11 @@ class SacrificeEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None) -> None:
+        seed = check_seed(seed)
         if seed is None:
             self._generator.seed()
         else:
-            self._generator.manual_seed(int(seed))
+            self._generator.manual_seed(seed)
 
     def _observation(self, code: torch.Tensor | None = None) -> dict:
         obs = self.sim.observe(self._swarms, code)
@@ -141,10 +142,18 @@ class SacrificeEnv(EnvBase):
 
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(("agents", "action"))
+        if self._swarms is None:
+            raise RuntimeError("step() called before reset()")
+        action = tensordict.get(("agents", "action"), None)
+        if action is None:
+            raise ValueError('the tensordict has no ("agents", "action") to step with')
         if action.shape[-1] == 2 and action.dim() == 3:  # one-hot actions
             action = action.argmax(-1)
+        if action.dtype != torch.bool and not bool(((action == 0) | (action == 1)).all()):
+            raise ValueError('("agents", "action") must hold 0 (keep) and 1 (switch) only, '
+                             f"got values {sorted(set(action.flatten().tolist()))[:5]}")
         switch = action.to(torch.bool)
+        # the shape and device are the specs'; the core checks them once more
         result = self.sim.step(self._swarms, switch, self._generator)
         reward, truncated = result.reward, result.truncated
         code = result.code
@@ -155,14 +164,14 @@ class SacrificeEnv(EnvBase):
                 if bool(truncated.all()):
                     break
                 if not bool(truncated.any()):  # the usual case: every swarm steps on
-                    sub = self.sim.step(self._swarms, keep, self._generator)
+                    sub = self.sim.step(self._swarms, keep, self._generator, validate=False)
                     reward += sub.reward
                     truncated, code = sub.truncated, sub.code
                     continue
                 # a swarm that reached T stops there: step the others only
                 rows = (~truncated).nonzero().squeeze(1)
                 swarms = self._swarms.select(rows)
-                sub = self.sim.step(swarms, keep[rows], self._generator)
+                sub = self.sim.step(swarms, keep[rows], self._generator, validate=False)
                 self._swarms.assign(rows, swarms)
                 reward[rows] += sub.reward
                 truncated, code = truncated.clone(), code.clone()

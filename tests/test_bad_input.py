@@ -199,3 +199,143 @@ def test_replace_validates_too():
     with pytest.raises(ValueError, match=r"^dt\b"):
         cfg.replace(dt=-1.0)
     assert cfg.replace(N=5).N == 5 and math.isclose(cfg.replace(tau_L=2.0).r_L, 0.5)
+
+
+# --- seeds, reset options and the arrays the env hands out (issue #12) ---------------------
+@pytest.mark.parametrize("seed", [1.5, float("nan"), -1, "5", True, np.bool_(True), 2**64,
+                                  [1], np.float64(2.0)])
+def test_a_bad_seed_is_refused_before_anything_changes(stepped_env, seed):
+    before = _frozen(stepped_env)
+    with pytest.raises(ValueError, match="seed="):
+        stepped_env.reset(seed=seed)
+    _assert_unchanged(stepped_env, before)
+
+
+@pytest.mark.parametrize("seed", [0, 7, np.int64(7), np.uint64(2**64 - 1), 2**64 - 1, None])
+def test_good_seeds_are_taken_and_numpy_ints_act_as_python_ints(seed):
+    env = parallel_env(preset="meanfield", N=4, T=2.0)
+    obs, _ = env.reset(seed=seed)
+    if seed is not None:
+        again = parallel_env(preset="meanfield", N=4, T=2.0)
+        again.reset(seed=int(seed))
+        for _ in range(8):
+            a = env.step(dict.fromkeys(env.agents, 0))[0]
+            b = again.step(dict.fromkeys(again.agents, 0))[0]
+            assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_reset_options_warn_when_given_and_must_be_a_dict():
+    env = parallel_env(preset="meanfield", N=4, T=2.0)
+    with pytest.warns(UserWarning, match=r"\['initial_pl'\] are not read"):
+        env.reset(seed=0, options={"initial_pl": 2})
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.reset(seed=0, options=["initial_pl"])
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.reset(seed=0, options={})  # empty: nothing to warn about
+        env.reset(seed=0)
+
+
+def test_writing_into_what_the_env_returns_changes_nothing_in_the_env():
+    env = parallel_env(preset="meanfield", N=4, T=5.0, initial_pl=1)
+    obs, _ = env.reset(seed=0)
+    state = env.state()
+    kept_state = state.copy()
+    for a in obs:
+        obs[a][:] = -99.0  # an in-place normalisation gone wrong
+    state[:] = 42.0
+    np.testing.assert_array_equal(env.state(), kept_state)
+    reference = parallel_env(preset="meanfield", N=4, T=5.0, initial_pl=1)
+    reference.reset(seed=0)
+    for _ in range(10):
+        got = env.step(dict.fromkeys(env.agents, 0))[0]
+        want = reference.step(dict.fromkeys(reference.agents, 0))[0]
+        for a in got:
+            np.testing.assert_array_equal(got[a], want[a])
+            got[a] *= 0.0
+        np.testing.assert_array_equal(env.state(), reference.state())
+
+
+# --- the core's switch tensor and the TorchRL env's actions (issue #12) --------------------
+def _core(B=3, N=4):
+    import torch
+
+    from sacrifice_env.core import Simulator
+
+    sim = Simulator(make_config("meanfield", N=N, T=5.0))
+    gen = torch.Generator().manual_seed(0)
+    state = sim.init(B, gen)
+    for _ in range(4):
+        sim.step(state, torch.zeros(B, N, dtype=torch.bool), gen)
+    return sim, state, gen
+
+
+def _bad_switches():
+    import torch
+
+    return {
+        "all-zero wrong shape": torch.zeros(3, 5, dtype=torch.bool),
+        "broadcasting row": torch.ones(1, 4, dtype=torch.bool),
+        "flat": torch.zeros(12, dtype=torch.bool),
+        "half": torch.full((3, 4), 0.5),
+        "nan": torch.full((3, 4), float("nan")),
+        "two": torch.full((3, 4), 2),
+        "minus one": torch.full((3, 4), -1),
+        "numpy": np.zeros((3, 4), dtype=bool),
+        "list": [[0] * 4] * 3,
+        "none": None,
+    }
+
+
+@pytest.mark.parametrize("name", list(_bad_switches()))
+def test_a_bad_switch_tensor_is_refused_before_the_generator_or_state_moves(name):
+    sim, state, gen = _core()
+    before, gen_before = snapshot(state), gen.get_state().clone()
+    with pytest.raises(ValueError, match="switch"):
+        sim.step(state, _bad_switches()[name], gen)
+    assert_same_state(snapshot(state), before, f"core state after switch {name}")
+    assert np.array_equal(gen.get_state().numpy(), gen_before.numpy())
+
+
+def test_switch_as_zero_one_numbers_acts_as_bool():
+    import torch
+
+    sim_a, a, gen_a = _core()
+    sim_b, b, gen_b = _core()
+    flips = torch.tensor([[1, 0, 0, 1], [0, 0, 0, 0], [0, 1, 1, 0]])
+    for _ in range(5):
+        ra = sim_a.step(a, flips, gen_a)
+        rb = sim_b.step(b, flips.bool(), gen_b)
+        assert torch.equal(ra.code, rb.code)
+
+
+def test_simulator_needs_a_config_and_takes_numpy_batch_sizes():
+    from sacrifice_env.core import Simulator
+
+    with pytest.raises(ValueError, match="SwarmConfig"):
+        Simulator({"N": 4})
+    sim = Simulator(make_config("meanfield", N=4))
+    assert sim.init(np.int64(2), None).t.shape == (2,)
+    with pytest.raises(ValueError, match="B="):
+        sim.init(np.float64(2.0), None)
+
+
+def test_the_torchrl_env_refuses_bad_actions_and_stepping_before_reset():
+    import torch
+
+    from sacrifice_env.torchrl_env import SacrificeEnv
+
+    env = SacrificeEnv(batch_size=2, config=make_config("meanfield", N=4, T=5.0))
+    td = env.rand_action()
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(td)
+    td = env.reset()
+    td["agents", "action"] = torch.full((2, 4), 2)
+    before = snapshot(env._swarms)
+    with pytest.raises(ValueError, match="0 \\(keep\\) and 1 \\(switch\\)"):
+        env.step(td)
+    assert_same_state(snapshot(env._swarms), before, "TorchRL env after a bad action")
+    with pytest.raises(ValueError, match="seed="):
+        env.set_seed(-1)

@@ -41,6 +41,9 @@ def warnings_as_errors():
         # bounds only where the quantity is bounded), so these two are expected.
         warnings.filterwarnings("ignore", message="Agent's maximum observation space value is infinity")
         warnings.filterwarnings("ignore", message="Environment's maximum state space value is infinity")
+        # the API tests call reset(options={"options": 1}); the env reads no options and
+        # says so (tests/test_bad_input.py checks the warning)
+        warnings.filterwarnings("ignore", message=r".*reset options \['options'\] are not read")
         yield
 
 
