@@ -80,7 +80,9 @@ Episode end
 No termination. Every robot is truncated after T / dt steps. The parallel env raises
 ``ValueError`` when stepped after that or before ``reset``; the AEC env (``env()``) leaves
 call order to PettingZoo's ``OrderEnforcingWrapper``, which asserts before ``reset`` and
-warns after the end.
+warns after the end, and checks each action when its agent takes it (:class:`ActionCheck`):
+a live agent's must be 0 or 1, a done agent's None, else ``ValueError`` naming the agent,
+the env unchanged.
 
 Arguments
 ---------
@@ -358,8 +360,26 @@ def raw_env(**kwargs: Any):
     return parallel_to_aec(parallel_env(**kwargs))
 
 
+class ActionCheck(wrappers.BaseWrapper):
+    """Checks each action of the AEC env when its agent takes it, before anything changes:
+    a live agent's must be 0 or 1, a done agent's None (PettingZoo's convention). It raises
+    ValueError naming the agent, which ``python -O`` keeps (PettingZoo's
+    ``AssertOutOfBoundsWrapper`` asserts, and ``parallel_to_aec`` drops the done agent's
+    pending action before its own assert); after the error the env is unchanged and
+    usable."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise ValueError(f"{agent!r} is done: PettingZoo steps a done agent with "
+                                 f"None, got {action!r}")
+        else:
+            _action_value(agent, action)
+        super().step(action)
+
+
 def env(**kwargs: Any):
-    """The AEC env with PettingZoo's standard wrappers (bounds check, call order)."""
-    aec = raw_env(**kwargs)
-    aec = wrappers.AssertOutOfBoundsWrapper(aec)
-    return wrappers.OrderEnforcingWrapper(aec)
+    """The AEC env: PettingZoo's conversion of the parallel env, each action checked when
+    given (:class:`ActionCheck`) and PettingZoo's call-order wrapper."""
+    return wrappers.OrderEnforcingWrapper(ActionCheck(raw_env(**kwargs)))

@@ -339,3 +339,45 @@ def test_the_torchrl_env_refuses_bad_actions_and_stepping_before_reset():
     assert_same_state(snapshot(env._swarms), before, "TorchRL env after a bad action")
     with pytest.raises(ValueError, match="seed="):
         env.set_seed(-1)
+
+
+# --- the AEC env (issue #12) -----------------------------------------------------------------
+@pytest.mark.parametrize("action", [2, -1, 0.5, "1", None, True, [1]])
+def test_aec_bad_action_names_the_agent_that_got_it_and_the_env_goes_on(action):
+    from sacrifice_env.sacrifice_v0 import env as aec_env
+
+    e = aec_env(preset="meanfield", N=3, T=1.0)
+    e.reset(seed=0)
+    e.step(0)  # robot_0 acts, robot_1 is next
+    with pytest.raises(ValueError, match="robot_1"):
+        e.step(action)
+    assert e.agent_selection == "robot_1"
+    for _ in range(6):  # the env is still usable: whole cycles of good actions
+        e.step(0)
+    assert e.agent_selection == "robot_1"
+
+
+def test_aec_done_agent_stepped_with_an_action_is_refused_and_none_still_works():
+    from sacrifice_env.sacrifice_v0 import env as aec_env
+
+    e = aec_env(preset="meanfield", N=2, T=0.5)  # two steps of 0.25 s
+    e.reset(seed=0)
+    while not any(e.truncations.values()):
+        e.step(0)
+    with pytest.raises(ValueError, match="is done"):
+        e.step(0)
+    while e.agents:
+        e.step(None)
+    assert e.agents == []
+
+
+def test_aec_action_check_survives_python_dash_O():
+    import subprocess
+    import sys
+
+    code = ("from sacrifice_env.sacrifice_v0 import env\n"
+            "e = env(preset='meanfield', N=2, T=1.0); e.reset(seed=0)\n"
+            "try:\n    e.step(5)\nexcept ValueError as err:\n    print('refused:', err)\n")
+    done = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert "refused:" in done.stdout and "robot_0" in done.stdout, done.stderr
