@@ -21,6 +21,15 @@ from numbers import Integral, Real
 from pathlib import Path
 from typing import Any
 
+from . import memory
+
+# Ranges beyond which float32 state overflows or underflows: dp0 in metres (gamma divides
+# the error by it), gamma_thresh (the error threshold is dp0 * -log(1 - gamma_thresh)),
+# tau_p in seconds (the PL_dagger progress adds dt / tau_p a step).
+DP0_RANGE = (1e-6, 1e6)
+GAMMA_THRESH_RANGE = (1e-6, 1.0 - 1e-6)
+TAU_P_RANGE = (1e-6, 1e12)
+
 LOSS_MODELS = ("deterministic", "poisson", "drift")
 INTERACTION_MODELS = ("periodic", "poisson", "spatial")
 PLACEMENTS = ("random", "identity")
@@ -125,7 +134,9 @@ class SwarmConfig:
             )
         if ratio > MAX_STEPS:
             raise ValueError(f"T={self.T!r} out of range: T / dt must be <= {MAX_STEPS} steps")
-        _check_real(self, "gamma_thresh", low=0.0, high=1.0, low_open=True, high_open=True)
+        # bounds that keep gamma, the error threshold and the PL_dagger progress finite
+        # in float32 (issue #12 found inf and NaN beyond them)
+        _check_real(self, "gamma_thresh", low=GAMMA_THRESH_RANGE[0], high=GAMMA_THRESH_RANGE[1])
         self._check_dp0()
         _check_choice(self, "loss", LOSS_MODELS)
         _check_real(self, "r_L", low=0.0, low_open=True)
@@ -137,7 +148,7 @@ class SwarmConfig:
                 f"{MAX_EVENTS_PER_STEP:g} events per step (lower dt)"
             )
         _check_choice(self, "collaboration", COLLABORATIONS)
-        _check_real(self, "tau_p", low=0.0, low_open=True)
+        _check_real(self, "tau_p", low=TAU_P_RANGE[0], high=TAU_P_RANGE[1])
         _check_choice(self, "pl_dagger", PL_DAGGER_DURATIONS)
         if self.tau_window is not None:
             _check_real(self, "tau_window", low=0.0, low_open=True)
@@ -151,6 +162,7 @@ class SwarmConfig:
         _check_real(self, "random_pl_max", low=0.0, high=1.0)
         self._check_r_int_range()
         self._check_spatial()
+        memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"preset={self.preset!r} unknown; valid presets: {sorted(PRESETS)}")
 
@@ -163,11 +175,12 @@ class SwarmConfig:
                     f"dp0 has {len(values)} values: must be one float or exactly N={self.N}"
                 )
             for i, v in enumerate(values):
-                if not _is_real(v) or not math.isfinite(v) or v <= 0:
-                    raise ValueError(f"dp0[{i}]={v!r} out of range: must be a finite float > 0")
+                if not _is_real(v) or not DP0_RANGE[0] <= v <= DP0_RANGE[1]:
+                    raise ValueError(f"dp0[{i}]={v!r} out of range: must be a finite float in "
+                                     f"[{DP0_RANGE[0]:g}, {DP0_RANGE[1]:g}] metres")
             object.__setattr__(self, "dp0", tuple(float(v) for v in values))
         else:
-            _check_real(self, "dp0", low=0.0, low_open=True)
+            _check_real(self, "dp0", low=DP0_RANGE[0], high=DP0_RANGE[1])
 
     def _check_initial_pl(self) -> None:
         value = self.initial_pl
@@ -290,8 +303,9 @@ class SwarmConfig:
 
     @property
     def window_steps(self) -> int:
-        """Steps in the interaction-rate window (at least one)."""
-        return max(1, steps_for(self.window, self.dt))
+        """Steps in the interaction-rate window (at least one), at most the episode's: a
+        longer window would count the same interactions over the same elapsed time."""
+        return min(max(1, steps_for(self.window, self.dt)), self.n_steps)
 
     @property
     def tau_p_steps(self) -> int:
@@ -397,7 +411,7 @@ def make_config(preset: str | None = DEFAULT_PRESET, **overrides: Any) -> SwarmC
     given instead of ``r_L`` and ``r_int`` (giving both of a pair is an error). An unknown
     keyword or preset raises ``ValueError`` listing the valid ones.
     """
-    if preset is not None and preset not in PRESETS:
+    if preset is not None and (not isinstance(preset, str) or preset not in PRESETS):
         raise ValueError(f"preset={preset!r} unknown; valid presets: {sorted(PRESETS)}")
     fields: dict[str, Any] = dict(PRESETS[preset]) if preset is not None else {}
     fields["preset"] = preset

@@ -30,6 +30,7 @@ from enum import IntEnum
 import numpy as np
 import torch
 
+from . import memory
 from .config import SwarmConfig
 from .models import INTERACTION_MODELS, LOSS_MODELS
 
@@ -253,6 +254,7 @@ class Simulator:
         if isinstance(B, (bool, np.bool_)) or not isinstance(B, (int, np.integer)) or B < 1:
             raise ValueError(f"B={B!r} out of range: must be an int >= 1")
         B = int(B)
+        memory.check_batch(self.cfg, B)
         if self.r_int is not None and B != self.r_int.shape[0]:
             raise ValueError(f"B={B} must equal the {self.r_int.shape[0]} per-swarm r_int values")
         return self._fresh(B, generator, initial_pl, self.r_int)

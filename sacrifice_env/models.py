@@ -119,11 +119,11 @@ class _WellMixed:
         self._per_swarm = per_swarm
         self._per_step = cfg.r_int * cfg.dt
         self._none: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
-        # every ordered pair of distinct robots, so that one draw picks a pair
-        first, second = torch.meshgrid(torch.arange(cfg.N), torch.arange(cfg.N), indexing="ij")
-        distinct = first != second
-        self._pair_a = first[distinct].to(self._device)
-        self._pair_b = second[distinct].to(self._device)
+        # one draw on [0, N (N - 1)) picks an ordered pair of distinct robots: pair p is
+        # (a, b) with a = p // (N - 1) and b the (p % (N - 1))-th robot other than a, the
+        # row-major order of the N x N table without its diagonal (which is never built:
+        # it would take N^2 memory)
+        self._n_pairs = cfg.N * (cfg.N - 1)
 
     def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
         raise NotImplementedError
@@ -141,11 +141,12 @@ class _WellMixed:
         # draw pairs for the events that happen only; empty slots hold pair 0, masked out
         slot = valid.view(-1).nonzero().squeeze(1)
         pair = torch.zeros(B * M, dtype=torch.int64, device=self._device)
-        pair.index_copy_(0, slot, torch.randint(self._pair_a.shape[0], slot.shape,
+        pair.index_copy_(0, slot, torch.randint(self._n_pairs, slot.shape,
                                                 generator=generator, device=self._device))
-        a = self._pair_a.index_select(0, pair.view(-1)).view(B, M)
-        b = self._pair_b.index_select(0, pair.view(-1)).view(B, M)
-        return a, b, valid
+        a = torch.div(pair, self._N - 1, rounding_mode="floor")
+        b = pair - a * (self._N - 1)
+        b += b >= a
+        return a.view(B, M), b.view(B, M), valid
 
 
 class PeriodicInteractions(_WellMixed):

@@ -6,16 +6,17 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 
 import numpy as np
 import torch
 
 from .config import SwarmConfig
 from .evaluate import evaluate
+from .memory import batch_bytes, check_batch
+
+__all__ = ["batch_bytes", "check_memory", "parse_values", "run_sweep"]
 
 BATCHED = ("r_int", "initial_pl")
-MEMORY_FRACTION = 0.7
 
 
 def parse_values(field: str, text: str) -> list:
@@ -46,32 +47,9 @@ def parse_values(field: str, text: str) -> list:
     return values
 
 
-def _available_bytes() -> int:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-
-
-def batch_bytes(cfg: SwarmConfig, B: int) -> int:
-    """A generous estimate of one batch's memory: the interaction windows dominate."""
-    window = B * cfg.window_steps * 2 * cfg.N * 2
-    per_robot = B * cfg.N * 200  # state, observations and temporaries of one step
-    return window + per_robot
-
-
 def check_memory(cfg: SwarmConfig, B: int) -> None:
-    need, have = batch_bytes(cfg, B), _available_bytes()
-    if need > MEMORY_FRACTION * have:
-        raise MemoryError(
-            f"a batch of {B} swarms needs about {need / 2**30:.1f} GiB "
-            f"(window of {cfg.window_steps} steps x {cfg.N} robots), more than "
-            f"{MEMORY_FRACTION:.0%} of the {have / 2**30:.1f} GiB available: use fewer runs or "
-            "values, or a coarser dt")
+    """Refuse a batch that would not fit (see :mod:`sacrifice_env.memory`)."""
+    check_batch(cfg, B)
 
 
 def run_sweep(policy, cfg: SwarmConfig, x: str, xs: list, y: str, ys: list, runs: int,

@@ -209,7 +209,13 @@ class TrajectoryData:
 
 def _float_array(value, name: str) -> np.ndarray:
     try:
-        array = np.array(value, dtype=np.float64)
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: not a numeric array ({e})") from None
+    if raw.dtype.kind == "c":  # numpy would drop the imaginary part with a mere warning
+        raise ValueError(f"{name}: complex values; positions and times must be real")
+    try:
+        array = np.array(raw, dtype=np.float64)
     except (TypeError, ValueError) as e:
         raise ValueError(f"{name}: not a numeric array ({e})") from None
     if not np.isfinite(array).all():

@@ -381,3 +381,116 @@ def test_aec_action_check_survives_python_dash_O():
     done = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert "refused:" in done.stdout and "robot_0" in done.stdout, done.stderr
+
+
+# --- extreme but accepted configs, memory bounds (issue #12) ---------------------------------
+EDGES = [("dp0", 1e-6), ("dp0", 1e6), ("tau_p", 1e-6), ("tau_p", 1e12),
+         ("gamma_thresh", 1e-6), ("gamma_thresh", 1 - 1e-6), ("r_L", 1e-9), ("r_L", 1e3),
+         ("r_int", 0.0), ("r_int", 1e3), ("tau_window", 1e6)]
+
+
+@pytest.mark.parametrize("preset", ["meanfield", "paper_abm"])
+@pytest.mark.parametrize("field, value", EDGES, ids=[f"{f}={v:g}" for f, v in EDGES])
+def test_accepted_edge_configs_stay_finite_everywhere(preset, field, value):
+    env = parallel_env(preset=preset, N=5, T=2.0, initial_pl=1, **{field: value})
+    obs, infos = env.reset(seed=0)
+    for k in range(30):
+        if not env.agents:
+            break
+        obs, rewards, _, _, infos = env.step({a: int((k + i) % 3 == 0)
+                                              for i, a in enumerate(env.agents)})
+        assert np.isfinite(np.stack(list(obs.values()))).all()
+        assert np.isfinite(env.state()).all()
+        assert all(math.isfinite(r) for r in rewards.values())
+        assert all(math.isfinite(i["gamma"]) and math.isfinite(i["productivity"])
+                   for i in infos.values())
+
+
+@pytest.mark.parametrize("field, value", [("dp0", 1e-40), ("dp0", 1e39), ("tau_p", 1e-300),
+                                          ("tau_p", 1e30), ("gamma_thresh", 1e-300),
+                                          ("dp0", [1.0, 1.0, 1e-9])])
+def test_values_beyond_what_float32_holds_are_refused_with_the_range(field, value):
+    with pytest.raises(ValueError, match=rf"{field}(\[\d\])?=.* out of range: must be a finite float in \["):
+        make_config("paper_abm", N=3, **{field: value})
+
+
+def test_a_config_too_large_for_one_swarm_names_its_size_and_the_fields():
+    for kw in ({"N": 2**40}, {"N": 1_000_000, "tau_window": 200.0, "T": 400.0}):
+        with pytest.raises(ValueError, match=r"GiB for one swarm .* lower N, tau_window"):
+            make_config("meanfield", **kw)
+    # a window longer than the episode is capped at it: no memory for steps never reached
+    cfg = make_config("paper_abm", tau_window=1e6)
+    assert cfg.window_steps == cfg.n_steps
+
+
+def test_a_window_longer_than_the_episode_observes_as_the_uncapped_one():
+    # the rates count every interaction since t = 0 over the time elapsed either way
+    long_env = parallel_env(preset="meanfield", N=4, T=20.0, tau_window=1e5, initial_pl=1)
+    episode_env = parallel_env(preset="meanfield", N=4, T=20.0, tau_window=20.0, initial_pl=1)
+    a, _ = long_env.reset(seed=3)
+    b, _ = episode_env.reset(seed=3)
+    while long_env.agents:
+        a = long_env.step(dict.fromkeys(long_env.agents, 0))[0]
+        b = episode_env.step(dict.fromkeys(episode_env.agents, 0))[0]
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
+
+
+def test_a_batch_beyond_the_memory_available_is_refused_before_allocating(monkeypatch):
+    from sacrifice_env import memory
+    from sacrifice_env.core import Simulator
+
+    sim = Simulator(make_config("meanfield", N=30))
+    monkeypatch.setattr(memory, "available_bytes", lambda: 10 * 2**20)  # 10 MiB left
+    with pytest.raises(MemoryError, match=r"a batch of 4096 swarms needs about .* GiB"):
+        sim.init(4096)
+    assert sim.init(2).t.shape == (2,)
+
+
+def test_large_well_mixed_swarms_draw_pairs_without_n_squared_tables():
+    import torch
+
+    from sacrifice_env.core import Simulator
+
+    N = 50_000  # the N x N pair tables this replaced would take 40 GB
+    sim = Simulator(make_config("meanfield", N=N, T=1.0, tau_window=1.0, r_int=4000.0,
+                                initial_pl=N // 2))
+    gen = torch.Generator().manual_seed(0)
+    state = sim.init(1, gen)
+    a, b, valid = sim.interaction_model.draw(state, gen)
+    assert valid.sum() > 0 and bool((a != b).all())
+    assert int(a.min()) >= 0 and int(max(a.max(), b.max())) < N
+
+
+def test_pairs_are_uniform_over_ordered_pairs_of_distinct_robots():
+    import torch
+
+    from sacrifice_env.core import Simulator
+
+    N = 5
+    sim = Simulator(make_config("meanfield", N=N, T=1.0, r_int=2000.0))
+    gen = torch.Generator().manual_seed(0)
+    state = sim.init(64, gen)
+    a, b, valid = sim.interaction_model.draw(state, gen)
+    a, b = a[valid], b[valid]
+    assert bool((a != b).all())
+    counts = torch.bincount(a * N + b, minlength=N * N).view(N, N).double()
+    assert bool((counts.diagonal() == 0).all())
+    expected = valid.sum().item() / (N * (N - 1))
+    off = counts[~torch.eye(N, dtype=torch.bool)]
+    chi2 = float(((off - expected) ** 2 / expected).sum())
+    assert chi2 < 19 + 5 * (2 * 19) ** 0.5  # 19 degrees of freedom, about 5 sigma
+
+
+def test_make_config_with_a_preset_that_is_not_a_string():
+    with pytest.raises(ValueError, match=r"preset=\['paper_abm'\] unknown"):
+        make_config(["paper_abm"])
+
+
+def test_complex_trajectories_are_refused():
+    from sacrifice_env import trajectories as tr
+
+    d = tr.builtin("cylinder10")
+    with pytest.raises(ValueError, match="truth: complex values"):
+        tr.TrajectoryData(time=d.time, truth=d.truth.astype(complex),
+                          dead_reckoned=d.dead_reckoned, radius=d.radius, height=d.height)

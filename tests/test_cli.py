@@ -74,9 +74,10 @@ def test_bad_arguments_are_usage_errors_naming_the_argument(argv, message, capsy
 
 
 def test_a_sweep_that_would_not_fit_in_memory_says_so_before_it_starts(capsys, monkeypatch):
+    import sacrifice_env.memory as memory
     import sacrifice_env.sweep as sweep
 
-    monkeypatch.setattr(sweep, "_available_bytes", lambda: 10**8)
+    monkeypatch.setattr(memory, "available_bytes", lambda: 10**8)
     started = []
     monkeypatch.setattr(sweep, "evaluate", lambda *a, **k: started.append(1))
     with pytest.raises(SystemExit):
