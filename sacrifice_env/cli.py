@@ -214,7 +214,14 @@ def cmd_compare(args) -> int:
     cfg = _config(args)
     rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=not args.json)
     if args.out_dir:
-        write_outputs(rows, cfg, args, Path(args.out_dir))
+        try:
+            write_outputs(rows, cfg, args, Path(args.out_dir))
+        except OSError as err:
+            # the work is done: hand the rows over rather than lose them
+            print(json.dumps(rows, indent=1))
+            args.parser.exit(1, f"{args.parser.prog}: error: could not write to --out-dir "
+                                f"{args.out_dir!r} ({err.strerror or err}); the rows are "
+                                f"above as JSON\n")
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
@@ -326,7 +333,14 @@ def main(argv: list[str] | None = None) -> int:
             args.parser.error(f"--{name.replace('_', '-')}: {problem}")
     if getattr(args, "r_int_min", None) is not None and args.r_int_min >= args.r_int_max:
         args.parser.error("--r-int-min must be below --r-int-max")
-    return args.func(args)
+    try:
+        return args.func(args)
+    except OSError as err:
+        # long jobs write each file atomically as it is made: what was written is whole
+        where = getattr(args, "out_dir", None)
+        kept = f"; the files written before it are in {where!r}" if where else ""
+        args.parser.exit(1, f"{args.parser.prog}: error: could not write "
+                            f"{err.filename or ''} ({err.strerror or err}){kept}\n")
 
 
 if __name__ == "__main__":

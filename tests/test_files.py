@@ -198,3 +198,41 @@ def test_trajectories_usage_errors_name_the_command_typed(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli_main(["trajectories", "--out", str(blocker / "t.npz")])
     assert "is a file" in capsys.readouterr().err
+
+
+def test_when_compare_cannot_write_its_rows_are_printed(tmp_path, capsys, monkeypatch):
+    import sacrifice_env.compare as compare
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(compare, "write_outputs", full_disk)
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["compare", "--runs", "2", "--set", "T=2.0", "--json",
+                  "--out-dir", str(tmp_path / "out")])
+    captured = capsys.readouterr()
+    assert exc.value.code == 1 and "No space left" in captured.err
+    assert '"strategy"' in captured.out or '"policy"' in captured.out
+
+
+def test_a_write_that_fails_inside_a_long_job_is_one_line(tmp_path, capsys, monkeypatch):
+    import sacrifice_env.reproduce as reproduce
+
+    def full_disk(out, quick=False):
+        raise OSError(28, "No space left on device", str(out / "fig4a.png"))
+
+    monkeypatch.setattr(reproduce, "reproduce", full_disk)
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["reproduce", "--quick", "--out-dir", str(tmp_path / "res")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and "fig4a.png" in err and "Traceback" not in err
+
+
+def test_the_torchrl_env_without_an_action_says_which_key_is_missing():
+    from sacrifice_env import make_config
+    from sacrifice_env.torchrl_env import SacrificeEnv
+
+    env = SacrificeEnv(batch_size=2, config=make_config("meanfield", N=3, T=2.0))
+    td = env.reset()
+    with pytest.raises(ValueError, match=r'no \("agents", "action"\)'):
+        env._step(td)
