@@ -133,8 +133,16 @@ def _write_rows(args, rows: list[dict]) -> bool:
 
 # --- subcommands ------------------------------------------------------------------------------
 def cmd_analytic(args) -> int:
-    r_int = np.geomspace(args.r_int_min, args.r_int_max, args.points)
+    r_int = (np.asarray(sorted(args.r_int), dtype=float) if args.r_int
+             else np.geomspace(args.r_int_min, args.r_int_max, args.points))
     N, r_L, tau_p, alpha = args.N, args.r_L, args.tau_p, args.alpha
+    if args.certify:
+        from .count_mdp import certified_optimum, count_states
+
+        try:
+            count_states(N)
+        except ValueError as err:
+            args.parser.error(f"--certify: {err}")
     opt = analytic.analytic_optimum(N, r_L, r_int, tau_p)
     rows = []
     for i, r in enumerate(r_int):
@@ -150,15 +158,20 @@ def cmd_analytic(args) -> int:
             "optimum": float(opt.productivity[i]),
             "optimum_strategy": str(opt.strategy[i]),
         })
+        if args.certify:
+            sol = certified_optimum(N, r_L, float(r), tau_p)
+            rows[-1].update(certified_lower=sol.lower, certified_upper=sol.upper)
     if _write_rows(args, rows):
         return 0
     print(f"mean-field model: N={N}, r_L={r_L}/s, tau_p={tau_p} s, adaptive alpha={alpha}")
     print(f"{'r_int':>10s} {'f*':>7s} {'fixed*':>8s} {'N_PL':>5s} {'indiv':>7s} {'adaptive':>9s} "
-          f"{'optimum':>8s}  strategy")
+          f"{'optimum':>8s}  strategy" + ("     certified (all policies)" if args.certify else ""))
     for r in rows:
+        certified = (f"  {r['certified_lower']:.7f}-{r['certified_upper']:.7f}"
+                     if args.certify else "")
         print(f"{r['r_int']:10.4g} {r['optimal_pl_fraction']:7.4f} {r['optimal_fixed_integer']:8.4f} "
               f"{r['optimal_fixed_n_pl']:5d} {r['individual']:7.4f} {r['adaptive']:9.4f} "
-              f"{r['optimum']:8.4f}  {r['optimum_strategy']}")
+              f"{r['optimum']:8.4f}  {r['optimum_strategy']:<13s}{certified}")
     return 0
 
 
@@ -260,6 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--r-int-min", type=_number("--r-int-min", float, 0.0, True), default=1e-3)
     p.add_argument("--r-int-max", type=_number("--r-int-max", float, 0.0, True), default=1e3)
     p.add_argument("--points", type=_number("--points", int, 2, False), default=25)
+    p.add_argument("--r-int", type=_number("--r-int", float, 0.0, True), nargs="+",
+                   default=None, help="these r_int values instead of the geometric grid")
+    p.add_argument("--certify", action="store_true",
+                   help="add the certified optimum over all policies of the count MDP "
+                        "(sacrifice_env.count_mdp; seconds per point, up to a minute at "
+                        "high r_int)")
     p.add_argument("--out", help="CSV to write")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_analytic)

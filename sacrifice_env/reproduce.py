@@ -10,6 +10,8 @@
 - The learned policies committed under ``results/policies/`` (trained by ``train.sweep``,
   which is not part of this command), evaluated against the optimum and the baselines:
   ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``.
+- The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
+  ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - ``README.md``: what each figure shows and the paper-vs-project table, with numbers.
 """
 
@@ -282,6 +284,106 @@ def claims(out: Path) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+# --- the certified optimum (issue #15) ------------------------------------------------------
+CERTIFIED_R_INT = (0.01, 0.3, 0.5, 0.7, 1.0, 3.0, 100.0)  # the learned sweep's meanfield grid
+POLICY_MAP_R_INT = 1.0
+
+
+def certified(out: Path, quick: bool = False) -> list[dict]:
+    """The optimum over all policies of the meanfield count MDP at Fig. 4's parameters,
+    beside the family optimum: ``certified_optimum.csv`` and ``fig_certified_policy.png``."""
+    from .count_mdp import certified_optimum
+
+    N, r_L, tau_p = FIG4["N"], FIG4["r_L"], FIG4["tau_p"]
+    rows = []
+    for r in (0.3, 3.0) if quick else CERTIFIED_R_INT:
+        start = time.perf_counter()
+        sol = certified_optimum(N, r_L, r, tau_p)
+        opt = analytic.analytic_optimum(N, r_L, r, tau_p)
+        n_int = int(analytic.optimal_fixed_n_pl(N, r_L, r))
+        rows.append({
+            "r_int": r, "family_optimum": float(opt.productivity),
+            "family_strategy": str(opt.strategy),
+            "best_integer_fixed": float(analytic.fixed_mode_productivity(N, n_int, r_L, r)),
+            "individual": float(analytic.individual_switching_productivity(r_L, tau_p)),
+            "certified_lower": sol.lower, "certified_upper": sol.upper,
+            "iterations": sol.iterations, "seconds": time.perf_counter() - start,
+        })
+    prov = (f"sacrifice reproduce (count MDP, sacrifice_env.count_mdp): N={N}, r_L={r_L}, "
+            f"tau_p={tau_p}, policy iteration + certificate; commit {commit()}")
+    write_atomic(out / "certified_optimum.csv", csv_text(rows, prov))
+    plot_certified_policy(out, certified_optimum(N, r_L, POLICY_MAP_R_INT, tau_p))
+    return rows
+
+
+def plot_certified_policy(out: Path, sol) -> None:
+    """What the optimal centralised controller does with no robot in PL_dagger, over the
+    PL count and the lost count (the rest are not-lost DRs)."""
+    plt = _plt()
+    from matplotlib.colors import ListedColormap
+
+    N = sol.N
+    labels = ["no switch", "lost DRs -> PL_dagger", "PLs -> DR",
+              "lost -> PL_dagger and PLs -> DR", "not-lost DRs -> PL_dagger"]
+    grid = np.full((N + 1, N + 1), np.nan)
+    for P in range(N + 1):
+        for L in range(N + 1 - P):
+            n2, l2, d2, p2 = sol.action(N - P - L, L, 0, P)
+            released, sacrificed_lost = P - p2, L - l2
+            sacrificed = d2 - sacrificed_lost
+            grid[L, P] = (4 if sacrificed > 0 else
+                          3 if released and sacrificed_lost else
+                          2 if released else 1 if sacrificed_lost else 0)
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    cmap = ListedColormap(["#f0f0f0", "#d95f02", "#1b9e77", "#7570b3", "#e7298a"])
+    ax.imshow(grid, origin="lower", cmap=cmap, vmin=-0.5, vmax=4.5, aspect="auto")
+    ax.set_xlabel("PLs P")
+    ax.set_ylabel("lost DRs L")
+    ax.set_title(f"optimal centralised decision, r_int = {sol.r_int:g}/s, no robot in PL†\n"
+                 f"(N = {N}; not-lost DRs = N - P - L); gain {sol.gain:.5f}", fontsize=9)
+    present = sorted({int(v) for v in grid[np.isfinite(grid)]})
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in present]
+    ax.legend(handles, [labels[i] for i in present], fontsize=7, loc="upper right")
+    save_figure(fig, out / "fig_certified_policy.png")
+    plt.close(fig)
+
+
+def certified_section(out: Path) -> list[str]:
+    rows = read_csv(out / "certified_optimum.csv")
+    lines = [
+        "## The optimum over all policies (`meanfield`, count MDP)",
+        "",
+        "`certified_optimum.csv`: the best long-run productivity of a centralised controller "
+        "that sees every count and may switch any robots at any moment, an upper bound on "
+        "every decentralised policy (`sacrifice_env.count_mdp`: policy iteration on the "
+        "uniformised count chain, with certified lower and upper bounds). Fig. 4's "
+        "parameters, N = 30:",
+        "",
+        "| r_int | family optimum (eq. 2-8) | best integer fixed (eq. 2) | certified optimum | "
+        "family - certified | seconds |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lo, hi = float(r["certified_lower"]), float(r["certified_upper"])
+        lines.append(f"| {float(r['r_int']):g} | {float(r['family_optimum']):.6f} "
+                     f"({r['family_strategy']}) | {float(r['best_integer_fixed']):.6f} | "
+                     f"{lo:.7f}-{hi:.7f} | {float(r['family_optimum']) - hi:.1e} | "
+                     f"{float(r['seconds']):.1f} |")
+    lines += [
+        "",
+        "No state-dependent policy does better than the better of individual switching and "
+        "the best integer fixed configuration: the certified optimum equals one of them at "
+        "every point. Above the crossover the family optimum relaxes N_PL to a real number, "
+        "which no swarm realises, so it overstates the true optimum by the amount in the "
+        "table (at most a few parts in ten thousand); the learned tables keep the family "
+        "optimum as their reference, so their ratios are conservative by that much. "
+        "`fig_certified_policy.png` draws the optimal decision at r_int = 1 with no robot in "
+        "PL†: with too few PLs the lost DRs sacrifice themselves, with too many the extra "
+        "PLs go back to work, and in between nobody switches.",
+    ]
+    return lines
+
+
 def write_readme(out: Path, timings: dict[str, float]) -> None:
     rows = claims(out)
     cmp_rows = read_csv(out / "compare_meanfield_rint1.csv")
@@ -298,6 +400,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "optimal fixed configuration of eq. 3 (N=30, r_L=0.04/s) |",
         "| `fig4b.png` | Fig. 4b: optimal fixed, individual switching (eq. 6), adaptive switching "
         "with r_MS = 0.01/r_int (eq. 7, tau_p=100 s), and the analytic optimum over all families |",
+        "| `certified_optimum.csv`, `fig_certified_policy.png` | the optimum over all "
+        "(centralised) policies of the `meanfield` count MDP, certified, beside the family "
+        "optimum; the optimal decision over (PLs, lost DRs) at r_int = 1 |",
         "| `fig5_sim.csv`, `fig5a.png` | Fig. 5a: `paper_abm`, fixed modes, basic collaboration; "
         "900 runs over 30 r_int x 30 N_PL/N, with eq. 2 curves |",
         "| `fig5b.png` | Fig. 5b: the same with smart collaboration (every DR is corrected) |",
@@ -350,6 +455,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         ratio = "" if r["sim_to_optimum"] == "nan" else f"{float(r['sim_to_optimum']):.3f}"
         lines.append(f"| {r['strategy']} | {float(r['analytic']):.4f} | {sim} | "
                      f"{float(r['analytic_to_optimum']):.3f} | {ratio} |")
+    lines += [""] + certified_section(out)
     from .learned import readme_section
 
     lines += [""] + readme_section(out)
@@ -369,6 +475,9 @@ def reproduce(out: Path, quick: bool = False) -> None:
     start = time.perf_counter()
     fig4(out)
     timings["Fig. 4"] = time.perf_counter() - start
+    start = time.perf_counter()
+    certified(out, quick=quick)
+    timings["certified optimum"] = time.perf_counter() - start
     start = time.perf_counter()
     fig5(out, quick=quick)
     timings["Fig. 5 (2,700 runs)" if not quick else "Fig. 5 (quick)"] = time.perf_counter() - start
