@@ -355,6 +355,13 @@ def readme_section(out: Path) -> list[str]:
     """Markdown: every strategy's steady state and the ratios learned / optimum and
     learned / adaptive (simulated) at every point."""
     lines = ["## Learned policies (MAPPO, IPPO) against the optimum and the adaptive rule", ""]
+    if (out / "certified_optimum.csv").exists():
+        cert = read_csv(out / "certified_optimum.csv")
+        gap = max(float(r["family_optimum"]) - float(r["certified_upper"]) for r in cert)
+        lines += ["The reference \"optimum\" is the family optimum of eqs. 2-8. On `meanfield` "
+                  "the certified optimum over all policies (above) is never above it, and "
+                  f"below it by at most {gap:.1e}, so every ratio to it is a ratio to the best "
+                  "any policy can do, or conservative by that much.", ""]
     for preset in PRESETS:
         if not (out / f"learned_{preset}.csv").exists():
             continue
