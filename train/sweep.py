@@ -46,6 +46,17 @@ RECIPE = {
 }
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
 RETRAINED = {("mappo", "meanfield")}
+# Per r_int on top of RECIPE. At and below the crossover (r_int <= 1) a lost DR's switch
+# pays off only after tau_p (50 decisions), which GAE at lambda = 0.95 credits mostly through
+# the critic; there, one or two seeds of three settled on a bad mix of a PL pool and
+# individual switching (0.02-0.47 of the optimum). With lambda = 0.99, 30 iterations and the
+# actor of the best periodic evaluation, all 15 runs learned (issue #11's note has the
+# independent evaluation). r_int = 3 and 100 keep their policies of the first recipe, which
+# predate the env's action mask (hence --no-action-mask, to retrain them exactly).
+POINT_RECIPE = {
+    ("meanfield", r): ["--lmbda", "0.99", "--total-iters", "30", "--select", "best"]
+    for r in (0.01, 0.3, 0.5, 0.7, 1.0)
+} | {("meanfield", r): ["--no-action-mask"] for r in (3.0, 100.0)}
 
 # The settings of the policies committed before issue #11 (the others): short training
 # episodes (the actor never sees the time, so it transfers to the full T), a decision every
@@ -56,13 +67,14 @@ LEGACY = {
     "paper_abm": ["--train-T", "40", "--num-envs", "16", "--total-iters", "25"],
 }
 LEGACY_COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
-                 "--obs-scale", "log1p", "--critic-input", "concat"]
+                 "--obs-scale", "log1p", "--critic-input", "concat", "--no-action-mask"]
 
 
-def settings(algo: str, preset: str) -> list[str]:
-    """train.mappo's flags for one (algorithm, preset) of the sweep."""
+def settings(algo: str, preset: str, r_int: float | None = None) -> list[str]:
+    """train.mappo's flags for one (algorithm, preset, r_int) of the sweep (a later flag
+    overrides an earlier one)."""
     if (algo, preset) in RETRAINED:
-        return [*RECIPE[preset], *COMMON]
+        return [*RECIPE[preset], *COMMON, *POINT_RECIPE.get((preset, r_int), [])]
     table = SPATIAL if preset in SPATIAL else LEGACY
     return [*table[preset], *LEGACY_COMMON]
 
@@ -94,7 +106,7 @@ def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
     if r_int is not None:
         argv += ["--set", f"r_int={r_int!r}"]
-    argv += [*settings(algo, preset), *extra]
+    argv += [*settings(algo, preset, r_int), *extra]
     if algo == "ippo":
         argv.append("--no-mappo")
     if (out / "checkpoint.pt").exists():
