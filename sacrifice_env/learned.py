@@ -331,10 +331,11 @@ def training_costs(policies: Path) -> dict[str, dict]:
         algo, preset = log.name.split("_rint")[0].split("_", 1)
         rows = read_csv(log)
         entry = costs.setdefault(f"{algo} {preset}", {"runs": 0, "seconds": [], "collect": [],
-                                                      "train": [], "iters": 0, "frames": 0})
+                                                      "train": [], "iters": set(),
+                                                      "per_iter": 0})
         entry["runs"] += 1
-        entry["iters"] = len(rows)
-        entry["frames"] = int(rows[-1]["frames"])
+        entry["iters"].add(len(rows))
+        entry["per_iter"] = int(rows[-1]["frames"]) // len(rows)
         entry["seconds"].append(sum(float(r["seconds"]) for r in rows))
         entry["collect"] += [float(r["collect_fps"]) for r in rows]
         entry["train"] += [float(r["train_fps"]) for r in rows]
@@ -440,7 +441,8 @@ def readme_section(out: Path) -> list[str]:
                   "collection frames/s | update frames/s (x 4 epochs) |", "|---|---|---|---|---|"]
         for name, c in costs.items():
             sec = np.array(c["seconds"])
-            lines.append(f"| {c['runs']} {name} | {c['iters']} x {c['frames'] // c['iters']:,} | "
+            iters = "-".join(str(i) for i in sorted({min(c["iters"]), max(c["iters"])}))
+            lines.append(f"| {c['runs']} {name} | {iters} x {c['per_iter']:,} | "
                          f"{np.median(sec):.0f} s ({sec.min():.0f}-{sec.max():.0f}) | "
                          f"{np.median(c['collect']):,.0f} | {np.median(c['train']):,.0f} |")
         lines.append("")
