@@ -295,10 +295,10 @@ def certified(out: Path, quick: bool = False) -> list[dict]:
     from .count_mdp import certified_optimum
 
     N, r_L, tau_p = FIG4["N"], FIG4["r_L"], FIG4["tau_p"]
-    rows = []
+    rows, solutions = [], {}
     for r in (0.3, 3.0) if quick else CERTIFIED_R_INT:
         start = time.perf_counter()
-        sol = certified_optimum(N, r_L, r, tau_p)
+        sol = solutions[r] = certified_optimum(N, r_L, r, tau_p)
         opt = analytic.analytic_optimum(N, r_L, r, tau_p)
         n_int = int(analytic.optimal_fixed_n_pl(N, r_L, r))
         rows.append({
@@ -312,7 +312,9 @@ def certified(out: Path, quick: bool = False) -> list[dict]:
     prov = (f"sacrifice reproduce (count MDP, sacrifice_env.count_mdp): N={N}, r_L={r_L}, "
             f"tau_p={tau_p}, policy iteration + certificate; commit {commit()}")
     write_atomic(out / "certified_optimum.csv", csv_text(rows, prov))
-    plot_certified_policy(out, certified_optimum(N, r_L, POLICY_MAP_R_INT, tau_p))
+    policy_map = solutions.get(POLICY_MAP_R_INT) or certified_optimum(N, r_L, POLICY_MAP_R_INT,
+                                                                      tau_p)
+    plot_certified_policy(out, policy_map)
     return rows
 
 

@@ -12,9 +12,7 @@ import torch
 
 from .config import SwarmConfig
 from .evaluate import evaluate
-from .memory import batch_bytes, check_batch
-
-__all__ = ["batch_bytes", "check_memory", "parse_values", "run_sweep"]
+from .memory import check_batch
 
 BATCHED = ("r_int", "initial_pl")
 
@@ -47,11 +45,6 @@ def parse_values(field: str, text: str) -> list:
     return values
 
 
-def check_memory(cfg: SwarmConfig, B: int) -> None:
-    """Refuse a batch that would not fit (see :mod:`sacrifice_env.memory`)."""
-    check_batch(cfg, B)
-
-
 def run_sweep(policy, cfg: SwarmConfig, x: str, xs: list, y: str, ys: list, runs: int,
               seed: int, progress: bool = False) -> list[dict]:
     """Evaluate ``policy`` at every (x, y) of the grid, ``runs`` swarms each; one row per
@@ -73,7 +66,7 @@ def run_sweep(policy, cfg: SwarmConfig, x: str, xs: list, y: str, ys: list, runs
         for cell in per_cell:  # validate every value before anything runs
             base.replace(**cell)
         B = len(per_cell) * runs
-        check_memory(base, B)
+        check_batch(base, B)
         r_int = [c.get("r_int", base.r_int) for c in per_cell for _ in range(runs)]
         masks = torch.zeros((B, base.N), dtype=torch.bool)
         for i, cell in enumerate(c for c in per_cell for _ in range(runs)):

@@ -149,12 +149,9 @@ class SacrificeEnv(EnvBase):
             raise ValueError('the tensordict has no ("agents", "action") to step with')
         if action.shape[-1] == 2 and action.dim() == 3:  # one-hot actions
             action = action.argmax(-1)
-        if action.dtype != torch.bool and not bool(((action == 0) | (action == 1)).all()):
-            raise ValueError('("agents", "action") must hold 0 (keep) and 1 (switch) only, '
-                             f"got values {sorted(set(action.flatten().tolist()))[:5]}")
+        # the core checks the action's shape, device and 0/1 values before it draws anything
+        result = self.sim.step(self._swarms, action, self._generator)
         switch = action.to(torch.bool)
-        # the shape and device are the specs'; the core checks them once more
-        result = self.sim.step(self._swarms, switch, self._generator)
         reward, truncated = result.reward, result.truncated
         code = result.code
         if self.decision_steps > 1:

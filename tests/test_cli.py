@@ -18,7 +18,8 @@ from sacrifice_env import outputs as out_mod
 from sacrifice_env.cli import main
 from sacrifice_env.evaluate import evaluate, predict
 from sacrifice_env.outputs import csv_text, read_csv, write_atomic
-from sacrifice_env.sweep import batch_bytes, parse_values, run_sweep
+from sacrifice_env.memory import batch_bytes
+from sacrifice_env.sweep import parse_values, run_sweep
 
 SUBCOMMANDS = ("analytic", "evaluate", "sweep", "compare", "hardware", "reproduce")
 
