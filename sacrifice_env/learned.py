@@ -50,6 +50,11 @@ EVAL_SEED = 7
 ALPHA = {"meanfield": 0.01, "paper_abm": 1.0}  # Fig. 4's alpha; Fig. 5c's alpha
 PRESETS = ("meanfield", "paper_abm")
 ALGOS = ("mappo", "ippo")
+# the generalist: MAPPO trained on meanfield over the whole r_int range (train.sweep),
+# evaluated at every point of both presets
+GENERALIST = "generalist"
+GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
+LEARNED = (*ALGOS, GENERALIST)
 # the simulated baselines of every table, in column order
 BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
 
@@ -65,7 +70,6 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
     import torch
 
     from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
-    from train.policy import LearnedPolicy
     from train.sweep import run_name
 
     torch.set_num_threads(1)
@@ -95,14 +99,21 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
         rows.append({**row, "parameters": parameters.get(name, "")})
     for algo in ALGOS:
         prefix = run_name(algo, preset, r_int, 0).removesuffix("0")  # ..._seed
-        files = sorted(Path(policies).glob(prefix + "*.pt"))
-        if not files:
-            continue
-        per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady
-                    for f in files]
-        seeds = [f.stem.removeprefix(prefix) for f in files]
-        rows.append({**_row(base, algo, float("nan"), per_seed, seeds), "parameters": ""})
+        rows += _learned(algo, sorted(Path(policies).glob(prefix + "*.pt")), cfg, base, "")
+    rows += _learned(GENERALIST, sorted(Path(policies).glob(GENERALIST_GLOB)), cfg, base,
+                     "MAPPO trained on meanfield, r_int log-uniform in [0.01, 100]")
     return rows
+
+
+def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> list[dict]:
+    """One row pooling the policies ``files`` (one per training seed), or none."""
+    from train.policy import LearnedPolicy
+
+    if not files:
+        return []
+    per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady for f in files]
+    seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]
+    return [{**_row(base, name, float("nan"), per_seed, seeds), "parameters": parameters}]
 
 
 # the feedback rule's search per preset (runs per set, best sets rerun, their runs): a
@@ -230,6 +241,7 @@ def plot(out: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     curve = np.geomspace(1e-2, 1e2, 200)
     styles = {"adaptive": ("tab:green", "s"), "mappo": ("tab:red", "o"), "ippo": ("tab:purple", "^"),
+              GENERALIST: ("tab:brown", "*"),
               "optimal_fixed": ("tab:blue", "D"), "individual": ("tab:orange", "v")}
     for ax, preset in zip(axes, PRESETS):
         if not (out / f"learned_{preset}.csv").exists():
@@ -251,9 +263,10 @@ def plot(out: Path) -> None:
             x = [r for r, _ in pts]
             y = [float(row["sim_steady_mean"]) for _, row in pts]
             e = [float(row["sim_steady_ci95"]) for _, row in pts]
-            label = {"mappo": "MAPPO (sim)", "ippo": "IPPO (sim)"}.get(strategy, f"{strategy} (sim)")
-            ax.errorbar(x, y, yerr=e, fmt=marker, color=color, ms=6 if strategy in ALGOS else 4,
-                        mfc="none" if strategy not in ALGOS else color, capsize=2, label=label)
+            label = {"mappo": "MAPPO (sim)", "ippo": "IPPO (sim)",
+                     GENERALIST: "MAPPO generalist (sim)"}.get(strategy, f"{strategy} (sim)")
+            ax.errorbar(x, y, yerr=e, fmt=marker, color=color, ms=6 if strategy in LEARNED else 4,
+                        mfc="none" if strategy not in LEARNED else color, capsize=2, label=label)
         ax.set_xscale("log")
         ax.set_xlabel("interaction rate r_int (1/s)")
         ax.set_ylabel("steady-state productivity <Pi>/N")
@@ -269,11 +282,14 @@ def plot(out: Path) -> None:
 def curves(policies: Path, preset: str) -> dict[tuple[str, float], list[dict]]:
     """The periodic evaluations of every training log of ``preset`` that has them, by
     (algorithm, r_int): one list of rows (iteration, frames, seconds so far, evaluated
-    steady state / optimum) per training seed."""
+    steady state / optimum) per training seed. The generalist's (``GENERALIST``, only on
+    meanfield) are at r_int = 1, its training's evaluation point."""
     out: dict[tuple[str, float], list[list[dict]]] = {}
-    for log in sorted(Path(policies).glob(f"*_{preset}_rint*_seed*.log.csv")):
-        algo = log.name.split("_", 1)[0]
-        r_int = float(log.name.split("_rint", 1)[1].split("_seed", 1)[0])
+    logs = [(log.name.split("_", 1)[0], float(log.name.split("_rint", 1)[1].split("_seed", 1)[0]), log)
+            for log in sorted(Path(policies).glob(f"*_{preset}_rint*_seed*.log.csv"))]
+    logs += [(GENERALIST, 1.0, log) for log in
+             sorted(Path(policies).glob(f"mappo_{preset}_general_seed*.log.csv"))]
+    for algo, r_int, log in logs:
         rows, seconds, points = read_csv(log), 0.0, []
         for row in rows:
             seconds += float(row["seconds"])
@@ -299,7 +315,7 @@ def plot_curves(out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [(p, a) for p in PRESETS for a in ALGOS
+    panels = [(p, a) for p in PRESETS for a in LEARNED
               if any(k[0] == a for k in curves(out / "policies", p))]
     if not panels:
         return
@@ -315,7 +331,8 @@ def plot_curves(out: Path) -> None:
         ax.axhline(0.95, color="k", ls=":", lw=1, label="0.95 of the optimum")
         ax.set_xlabel("training frames (decisions of one swarm)")
         ax.set_ylabel("evaluated steady state / analytic optimum")
-        ax.set_title(f"{algo.upper()} on {preset}", fontsize=10)
+        title = "MAPPO generalist (evaluated at r_int = 1)" if algo == GENERALIST else algo.upper()
+        ax.set_title(f"{title} on {preset}", fontsize=10)
         ax.set_ylim(0, 1.3)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -328,9 +345,9 @@ def training_costs(policies: Path) -> dict[str, dict]:
     wall seconds per run (collection + update, evaluation excluded) and median frames/s."""
     costs: dict[str, dict] = {}
     for log in sorted(Path(policies).glob("*.log.csv")):
-        algo, preset = log.name.split("_rint")[0].split("_", 1)
+        algo, preset = log.name.split("_rint")[0].split("_seed")[0].split("_", 1)
         rows = read_csv(log)
-        entry = costs.setdefault(f"{algo} {preset}", {"runs": 0, "seconds": [], "collect": [],
+        entry = costs.setdefault(f"{algo} {preset.replace('_general', ' generalist')}", {"runs": 0, "seconds": [], "collect": [],
                                                       "train": [], "iters": set(),
                                                       "per_iter": 0})
         entry["runs"] += 1
@@ -349,6 +366,9 @@ def _seed_text(policies: Path, preset: str) -> str:
         seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")}
         if seeds:
             parts.append(f"{algo.upper()} pools {len(seeds)} training seeds, {len(seeds) * EVAL_RUNS} runs")
+    seeds = list(Path(policies).glob(GENERALIST_GLOB))
+    if seeds:
+        parts.append(f"the generalist pools {len(seeds)}, {len(seeds) * EVAL_RUNS} runs")
     return "; ".join(parts) if parts else "no trained policies"
 
 
@@ -371,7 +391,7 @@ def readme_section(out: Path) -> list[str]:
         def cell(r, strategy):
             row = table.get((r, strategy))
             if row is None:
-                return "not trained" if strategy in ALGOS else ""
+                return "not trained" if strategy in LEARNED else ""
             return f"{float(row['sim_steady_mean']):.3f} ± {float(row['sim_steady_ci95']):.3f}"
 
         def ratio(r, a, b):
@@ -382,17 +402,18 @@ def readme_section(out: Path) -> list[str]:
 
         lines += [f"### `{preset}` (`learned_{preset}.csv`)", "",
                   f"| r_int | optimum (family) | optimal fixed | best fixed (sim) | individual "
-                  f"| adaptive (alpha={ALPHA[preset]:g}) | feedback | MAPPO | IPPO | MAPPO / optimum "
-                  f"| MAPPO / adaptive sim | MAPPO / adaptive eq. 7 | MAPPO / best sim baseline "
-                  f"| IPPO / optimum | IPPO / adaptive sim | feedback / optimum |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  f"| adaptive (alpha={ALPHA[preset]:g}) | feedback | MAPPO | IPPO | generalist "
+                  f"| MAPPO / optimum | MAPPO / adaptive sim | MAPPO / adaptive eq. 7 "
+                  f"| MAPPO / best sim baseline | IPPO / optimum | IPPO / adaptive sim "
+                  f"| generalist / optimum | generalist / adaptive sim | feedback / optimum |",
+                  "|" + "---|" * 19]
         for r in sorted({r for r, _ in table}):
             top = table[(r, "adaptive")]
             opt = float(top["optimum"])
             best = max(float(table[(r, b)]["sim_steady_mean"])
                        for b in BASELINE_ROWS if (r, b) in table)
             ratios = []
-            for algo in ALGOS:
+            for algo in LEARNED:
                 row = table.get((r, algo))
                 mean = math.nan if row is None else float(row["sim_steady_mean"])
                 ratios += [f"{mean / opt:.3f}", ratio(r, algo, "adaptive")]
@@ -401,7 +422,7 @@ def readme_section(out: Path) -> list[str]:
             fb = table.get((r, "feedback"))
             ratios.append("" if fb is None else f"{float(fb['sim_steady_mean']) / opt:.3f}")
             cells = [f"{r:g}", f"{opt:.3f} ({top['optimum_strategy']})"]
-            cells += [cell(r, s) for s in BASELINE_ROWS + ALGOS]
+            cells += [cell(r, s) for s in BASELINE_ROWS + LEARNED]
             lines.append("| " + " | ".join(cells + ratios).replace("nan", "") + " |")
         lines.append("")
         lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))

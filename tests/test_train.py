@@ -9,6 +9,7 @@ import torch
 from baselines import Policy
 from sacrifice_env import OBS_FIELDS, make_config
 from sacrifice_env.evaluate import evaluate
+from train import files
 from train.mappo import TIMING_KEYS
 from train.mappo import main as train_main
 from train.mappo import parse_args, train
@@ -187,12 +188,16 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     from sacrifice_env import learned
     from sacrifice_env.analytic import analytic_optimum
     from sacrifice_env.outputs import csv_text
-    from train.sweep import train_point
+    from train.sweep import GENERAL, train_point
 
     fast = ["--set", "T=5.0", "--train-T", "2.5", "--num-envs", "2", "--total-iters", "1",
             "--eval-runs", "2"]
     for seed in (0, 1):
         train_point("mappo", "meanfield", 0.3, seed, tmp_path / "policies", tmp_path / "w", fast)
+    general = train_point("mappo", "meanfield", GENERAL, 0, tmp_path / "policies",
+                          tmp_path / "w", fast)
+    assert general.name == "mappo_meanfield_general_seed0.pt"
+    assert files.load(general, "policy")["args"]["train_set"] == ["r_int_range=(0.01,100)"]
     from baselines import feedback
 
     monkeypatch.setattr(learned, "EVAL_RUNS", 3)
@@ -201,9 +206,10 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     monkeypatch.setattr(feedback, "COUNTS", (0.0, float("inf")))
     rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"))
     by = {r["strategy"]: r for r in rows}
-    # every baseline and MAPPO; no IPPO trained
+    # every baseline, MAPPO and the generalist; no IPPO trained
     assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
-                       "mappo"}
+                       "mappo", "generalist"}
+    assert by["generalist"]["runs"] == 3 and by["generalist"]["training_seeds"] == "0"
     assert by["feedback"]["parameters"].startswith("switch_rate=1 ")
     assert by["best_fixed_sim"]["parameters"].startswith("n_pl=")
     opt = float(analytic_optimum(30, 0.04, 0.3, 100.0).productivity)
@@ -220,9 +226,13 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     expected = f"{mappo['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f}"
     assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
     assert "not trained" in text  # IPPO
+    assert "| generalist / optimum |" in text
+    gen = by["generalist"]
+    assert f"| {gen['sim_to_optimum']:.3f} | {gen['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f} |" in text
     # the training-cost table, from the logs: the sweep's meanfield MAPPO recipe decides every
     # 2 s, so 2.5 s training episodes of 2 swarms are 4 frames
     assert "2 mappo meanfield | 1 x 4" in text
+    assert "1 mappo meanfield generalist | 1 x 4" in text
 
 
 def test_a_policy_trained_with_a_decision_interval_acts_only_on_its_grid():

@@ -3,6 +3,7 @@
     .venv/bin/python -m train.sweep                      # everything (hours on 2 cores)
     .venv/bin/python -m train.sweep --preset meanfield --algo mappo --seeds 0
     .venv/bin/python -m train.sweep --preset cylinder10   # paper section 6.2, MAPPO
+    .venv/bin/python -m train.sweep --generalist          # one MAPPO for every r_int
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
@@ -10,7 +11,8 @@ Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settin
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
-in ``results/policies/cylinder10/``. Evaluating the trained policies is part of
+in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
+are ``mappo_meanfield_general_seed<s>``. Evaluating the trained policies is part of
 ``sacrifice reproduce`` (``sacrifice_env.learned`` and ``sacrifice_env.hardware``).
 """
 
@@ -45,18 +47,29 @@ RECIPE = {
                   "--switch-prior", "0.08"],
 }
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
-RETRAINED = {("mappo", "meanfield")}
+RETRAINED = {("mappo", "meanfield"), ("ippo", "meanfield")}
 # Per r_int on top of RECIPE. At and below the crossover (r_int <= 1) a lost DR's switch
 # pays off only after tau_p (50 decisions), which GAE at lambda = 0.95 credits mostly through
 # the critic; there, one or two seeds of three settled on a bad mix of a PL pool and
 # individual switching (0.02-0.47 of the optimum). With lambda = 0.99, 30 iterations and the
 # actor of the best periodic evaluation, all 15 runs learned (issue #11's note has the
-# independent evaluation). r_int = 3 and 100 keep their policies of the first recipe, which
-# predate the env's action mask (hence --no-action-mask, to retrain them exactly).
+# independent evaluation). The same settings are used at every point and for IPPO, so that
+# the table has one recipe.
 POINT_RECIPE = {
     ("meanfield", r): ["--lmbda", "0.99", "--total-iters", "30", "--select", "best"]
-    for r in (0.01, 0.3, 0.5, 0.7, 1.0)
-} | {("meanfield", r): ["--no-action-mask"] for r in (3.0, 100.0)}
+    for r in R_INT["meanfield"]
+}
+
+# One policy for every r_int (issue #11): meanfield MAPPO whose training swarms each draw
+# their r_int log-uniformly from the grid's whole span at every reset, so that, like the
+# paper's adaptive rule, it must read the regime from what it observes. Its periodic
+# evaluation is at r_int = 1; `sacrifice reproduce` evaluates it at every point of both
+# presets. Twice the iterations of a point, within the 30 minutes the issue allows.
+GENERAL = "general"
+GENERALIST = {
+    "meanfield": ["--train-set", "r_int_range=(0.01,100)", "--set", "r_int=1.0",
+                  "--lmbda", "0.99", "--total-iters", "60", "--eval-every", "10"],
+}
 
 # The settings of the policies committed before issue #11 (the others): short training
 # episodes (the actor never sees the time, so it transfers to the full T), a decision every
@@ -73,6 +86,8 @@ LEGACY_COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
 def settings(algo: str, preset: str, r_int: float | None = None) -> list[str]:
     """train.mappo's flags for one (algorithm, preset, r_int) of the sweep (a later flag
     overrides an earlier one)."""
+    if r_int == GENERAL:
+        return [*RECIPE[preset], *COMMON, *GENERALIST[preset]]
     if (algo, preset) in RETRAINED:
         return [*RECIPE[preset], *COMMON, *POINT_RECIPE.get((preset, r_int), [])]
     table = SPATIAL if preset in SPATIAL else LEGACY
@@ -86,13 +101,15 @@ SPATIAL = {"cylinder10": ["--train-T", "100", "--num-envs", "32", "--total-iters
 SPATIAL_ALGOS = ("mappo",)
 
 
-def run_name(algo: str, preset: str, r_int: float | None, seed: int) -> str:
+def run_name(algo: str, preset: str, r_int: float | str | None, seed: int) -> str:
+    if r_int == GENERAL:
+        return f"{algo}_{preset}_{GENERAL}_seed{seed}"
     if r_int is None:
         return f"{algo}_{preset}_seed{seed}"
     return f"{algo}_{preset}_rint{r_int:g}_seed{seed}"
 
 
-def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
+def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, policies: Path,
                 work: Path, extra: list[str] = ()) -> Path:
     """Train one point (or resume it) and copy its policy into ``policies``."""
     name = run_name(algo, preset, r_int, seed)
@@ -104,7 +121,7 @@ def train_point(algo: str, preset: str, r_int: float, seed: int, policies: Path,
         return target
     out = work / name
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
-    if r_int is not None:
+    if r_int is not None and r_int != GENERAL:
         argv += ["--set", f"r_int={r_int!r}"]
     argv += [*settings(algo, preset, r_int), *extra]
     if algo == "ippo":
@@ -128,6 +145,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--r-int", type=float, nargs="+", default=None,
                         help="only these r_int values of the grid")
+    parser.add_argument("--generalist", action="store_true",
+                        help="only the generalists (one MAPPO policy for every r_int)")
     parser.add_argument("--policies", default="results/policies", help="where policies go")
     parser.add_argument("--work", default="runs/sweep", help="checkpoints of the runs")
     args = parser.parse_args(argv)
@@ -140,6 +159,11 @@ def main(argv=None) -> int:
     if args.r_int is None:
         points += [(a, p, None, s) for p in presets if p in SPATIAL for s in args.seeds
                    for a in (args.algo or SPATIAL_ALGOS)]
+    if args.r_int is None:
+        points += [("mappo", p, GENERAL, s) for p in presets if p in GENERALIST
+                   for s in args.seeds if "mappo" in (args.algo or ALGOS)]
+    if args.generalist:
+        points = [pt for pt in points if pt[2] == GENERAL]
     if args.r_int is not None and not points:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
     for i, (algo, preset, r_int, seed) in enumerate(points, 1):
