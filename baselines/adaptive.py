@@ -14,6 +14,11 @@ from .base import (LOST, MODE_PL, RATE_ALL, RATE_EFFECTIVE, TIME_FRACTION, Polic
 
 RATES = ("all", "effective")
 
+# The alpha (1/s^2) this project's results use per preset: Fig. 4's 0.01 on meanfield, Fig.
+# 5c's 1 on paper_abm. Section 6 gives none; its presets take Fig. 4's 0.01
+# (experiments.hardware reports 0.1 and 1 beside it).
+PAPER_ALPHA = {"meanfield": 0.01, "paper_abm": 1.0, "cylinder10": 0.01, "formation3": 0.01}
+
 
 class AdaptiveSwitching(Policy):
     """The paper's adaptive rule: a lost DR or a PL switches at rate r_MS = alpha / r_hat.
@@ -34,7 +39,7 @@ class AdaptiveSwitching(Policy):
     matter, whereas the paper (section 5, Fig. 5c) finds that it still does at high r_int.
     ``warmup="pl"`` holds back only the PLs: a lost DR with r_hat = 0 switches at once, as
     the rule says. This is the reading the section 6 experiments use
-    (:mod:`sacrifice_env.hardware`): on the effective rate every DR starts with r_hat = 0 (no
+    (:mod:`experiments.hardware`): on the effective rate every DR starts with r_hat = 0 (no
     PL around yet), and waiting a whole window would keep the whole swarm lost for tau_window,
     while the formation's initial PL must still survive its first step.
 

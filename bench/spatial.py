@@ -26,7 +26,7 @@ import torch
 
 from sacrifice_env import make_config, sacrifice_v0
 from sacrifice_env.evaluate import evaluate
-from sacrifice_env.hardware import ALPHA, RUNS, SEED, _adaptive, central_robot
+from experiments.hardware import ALPHA, RUNS, SEED, _adaptive, central_robot
 
 
 def walkers_once() -> dict[str, float]:

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
-from enum import IntEnum
 
 import numpy as np
 import torch
@@ -33,9 +31,21 @@ import torch
 from . import memory
 from .config import SwarmConfig
 from .models import INTERACTION_MODELS, LOSS_MODELS
+from .state import (
+    DR,
+    OBS_DIM,
+    OBS_FIELDS,
+    PL,
+    PL_DAGGER,
+    AgentState,
+    Constants,
+    Draws,
+    StepResult,
+    SwarmState,
+)
 
-# Internal modes; the four-valued AgentState adds the lost flag of dead reckoners.
-DR, PL_DAGGER, PL = 0, 1, 2
+__all__ = ["OBS_DIM", "OBS_FIELDS", "AgentState", "Constants", "Draws", "Simulator",
+           "StepResult", "SwarmState", "check_seed", "DR", "PL", "PL_DAGGER"]
 
 
 SEED_MAX = 2**64 - 1  # the largest seed a torch.Generator takes
@@ -53,117 +63,6 @@ def check_seed(seed, name: str = "seed") -> int | None:
     if not 0 <= seed <= SEED_MAX:
         raise ValueError(f"{name}={seed} out of range: must be an int in [0, 2**64 - 1]")
     return seed
-
-
-class AgentState(IntEnum):
-    """A robot's state, as reported in ``infos[agent]["state"]``."""
-
-    DR_NotLost = 0
-    DR_Lost = 1
-    PL_dagger = 2
-    PL = 3
-
-
-OBS_FIELDS = (
-    "gamma",
-    "lost",
-    "mode_DR",
-    "mode_PL_dagger",
-    "mode_PL",
-    "pl_dagger_progress",
-    "rate_all",
-    "rate_effective",
-    "time_fraction",
-)
-"""Order of the per-robot observation vector."""
-
-OBS_DIM = len(OBS_FIELDS)
-
-
-@dataclass
-class Constants:
-    """Per-robot constants of a config, as tensors on the simulation's device."""
-
-    dp0: torch.Tensor  # (N,) metres
-    err_thresh: torch.Tensor  # (N,) |dp| at gamma_thresh, metres
-
-
-@dataclass
-class SwarmState:
-    """The state of B swarms; every tensor has the batch as its first dimension."""
-
-    t: torch.Tensor  # (B,) int64 steps elapsed
-    mode: torch.Tensor  # (B, N) int64 DR / PL_DAGGER / PL
-    err: torch.Tensor  # (B, N) float32 |delta p|, metres (frozen in PL_dagger, 0 for PL)
-    # Step counts are float32 (exact below 2**24 steps, which the config enforces) because
-    # they feed float arithmetic every step, and conversions dominate at small B.
-    age: torch.Tensor  # (B, N) steps since the last correction (meaningful for DRs)
-    pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
-    pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
-    window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
-    window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
-    productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
-    # each swarm's swarm-wide interaction rate, 1/s: the config's r_int, the simulator's
-    # per-swarm rates, or a draw from cfg.r_int_range at every reset (well-mixed only)
-    r_int: torch.Tensor  # (B,) float64
-    # spatial model only (zeros otherwise): where this run puts each robot's trajectory
-    placement: torch.Tensor  # (B, N, 2) float32 angle about the axis (rad), shift along it (m)
-    # the line of sight this placement gives every pair at every step, (B, steps + 1, pairs)
-    # bool; (B, 0, 0) when not spatial or too large to hold (then computed every step)
-    sight: torch.Tensor
-
-    @property
-    def batch_size(self) -> int:
-        return self.t.shape[0]
-
-    @property
-    def sum_all(self) -> torch.Tensor:
-        """(B, N) interactions within the window."""
-        return self.window_sum[:, 0]
-
-    @property
-    def sum_eff(self) -> torch.Tensor:
-        """(B, N) effective interactions within the window."""
-        return self.window_sum[:, 1]
-
-    def clone(self) -> SwarmState:
-        return SwarmState(**{f.name: getattr(self, f.name).clone() for f in fields(self)})
-
-    def select(self, index) -> SwarmState:
-        """The swarms at ``index`` (a slice or an index tensor), as a new state."""
-        return SwarmState(**{f.name: getattr(self, f.name)[index].clone() for f in fields(self)})
-
-    def assign(self, index, other: SwarmState) -> None:
-        """Write ``other`` (one swarm per entry of ``index``) into the swarms at ``index``."""
-        for f in fields(self):
-            getattr(self, f.name)[index] = getattr(other, f.name)
-
-
-@dataclass
-class Draws:
-    """The randomness of one step for B swarms (see :meth:`Simulator.draw`)."""
-
-    loss: torch.Tensor | None  # loss model's draw, (B, N) or None
-    pd_steps: torch.Tensor  # (B, N) float32 PL_dagger length in steps, for robots that switch now
-    ev_a: torch.Tensor  # (B, M) int64 first robot of each event
-    ev_b: torch.Tensor  # (B, M) int64 second robot
-    ev_valid: torch.Tensor  # (B, M) bool the event happens
-
-    def select(self, index) -> Draws:
-        """The draws of the swarms at ``index``, as if drawn for them alone."""
-        return Draws(
-            **{
-                f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[index]
-                for f in fields(self)
-            }
-        )
-
-
-@dataclass
-class StepResult:
-    reward: torch.Tensor  # (B, N) float64
-    truncated: torch.Tensor  # (B,) bool
-    code: torch.Tensor  # (B, N) int64 AgentState codes of the new state
 
 
 # Rows indexed by AgentState code: the lost flag and the one-hot mode of the observation.

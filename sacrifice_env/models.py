@@ -19,7 +19,7 @@ from . import geometry
 
 if TYPE_CHECKING:
     from .config import SwarmConfig
-    from .core import Constants, SwarmState
+    from .state import Constants, SwarmState
 
 
 class LossModel(Protocol):

@@ -15,11 +15,11 @@ import torch
 from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
 from sacrifice_env import analytic, make_config
 from sacrifice_env import outputs as out_mod
-from sacrifice_env.cli import main
+from experiments.cli import main
 from sacrifice_env.evaluate import evaluate, predict
 from sacrifice_env.outputs import csv_text, read_csv, write_atomic
 from sacrifice_env.memory import batch_bytes
-from sacrifice_env.sweep import parse_values, run_sweep
+from experiments.sweep import parse_values, run_sweep
 
 SUBCOMMANDS = ("analytic", "evaluate", "sweep", "compare", "hardware", "reproduce")
 
@@ -76,7 +76,7 @@ def test_bad_arguments_are_usage_errors_naming_the_argument(argv, message, capsy
 
 def test_a_sweep_that_would_not_fit_in_memory_says_so_before_it_starts(capsys, monkeypatch):
     import sacrifice_env.memory as memory
-    import sacrifice_env.sweep as sweep
+    import experiments.sweep as sweep
 
     monkeypatch.setattr(memory, "available_bytes", lambda: 10**8)
     started = []

@@ -113,7 +113,7 @@ def test_the_optimal_policy_above_the_crossover_keeps_a_pool_of_pls():
 def test_the_cli_prints_the_certified_optimum_beside_the_family_optimum(capsys):
     import json
 
-    from sacrifice_env.cli import main
+    from experiments.cli import main
 
     assert main(["analytic", "--r-int", "0.3", "3", "--certify", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)

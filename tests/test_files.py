@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from sacrifice_env.cli import main as cli_main
+from experiments.cli import main as cli_main
 from train.files import FileFormatError, load
 from train.mappo import main as train_main
 from train.mappo import parse_args, train
@@ -168,7 +168,7 @@ def test_training_output_under_a_file_is_a_usage_error(tmp_path, capsys):
 
 
 def test_when_a_write_fails_after_the_work_the_rows_are_printed(tmp_path, capsys, monkeypatch):
-    import sacrifice_env.cli as cli
+    import experiments.cli as cli
 
     def full_disk(path, data):
         raise OSError(28, "No space left on device")
@@ -201,7 +201,7 @@ def test_trajectories_usage_errors_name_the_command_typed(tmp_path, capsys):
 
 
 def test_when_compare_cannot_write_its_rows_are_printed(tmp_path, capsys, monkeypatch):
-    import sacrifice_env.compare as compare
+    import experiments.compare as compare
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
@@ -216,7 +216,7 @@ def test_when_compare_cannot_write_its_rows_are_printed(tmp_path, capsys, monkey
 
 
 def test_a_write_that_fails_inside_a_long_job_is_one_line(tmp_path, capsys, monkeypatch):
-    import sacrifice_env.reproduce as reproduce
+    import experiments.reproduce as reproduce
 
     def full_disk(out, quick=False):
         raise OSError(28, "No space left on device", str(out / "fig4a.png"))

@@ -60,7 +60,7 @@ def test_hardware_command_writes_its_tables_figures_and_readme_section(tmp_path)
 
 
 def test_hardware_command_rejects_too_few_runs(capsys):
-    from sacrifice_env.cli import main
+    from experiments.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["hardware", "--runs", "1"])

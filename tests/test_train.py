@@ -158,7 +158,7 @@ def test_bad_training_arguments_and_resume_without_checkpoint(tmp_path, capsys):
 
 
 def test_the_cli_evaluates_a_trained_policy(trained, capsys):
-    from sacrifice_env.cli import main
+    from experiments.cli import main
 
     out, _ = trained
     assert main(["evaluate", "--policy", str(out / "policy.pt"), "--set", "T=4.0",
@@ -185,7 +185,7 @@ def test_training_config_errors_are_usage_errors(argv, message, capsys):
 
 
 def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypatch):
-    from sacrifice_env import learned
+    from experiments import learned
     from sacrifice_env.analytic import analytic_optimum
     from sacrifice_env.outputs import csv_text
     from train.sweep import GENERAL, train_point
@@ -261,7 +261,7 @@ def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
 
 
 def test_learning_curves_and_time_to_95_percent_from_the_training_logs(tmp_path):
-    from sacrifice_env import learned
+    from experiments import learned
     from sacrifice_env.outputs import csv_text
 
     policies = tmp_path / "policies"

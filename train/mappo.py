@@ -22,191 +22,25 @@ import math
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from tensordict.nn import TensorDictModule
-from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.modules import MLP, MaskedCategorical, MultiAgentMLP, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from sacrifice_env import OBS_DIM, OBS_FIELDS, PRESETS, make_config
-from sacrifice_env.config import steps_for
+from sacrifice_env import PRESETS, make_config
 from sacrifice_env.evaluate import evaluate
 from sacrifice_env.outputs import unwritable, write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
 
 from . import files
-
-
-@dataclass
-class Args:
-    preset: str = "meanfield"
-    """config preset of the training env"""
-    set: list[str] = field(default_factory=list)
-    """config overrides FIELD=VALUE (repeatable)"""
-    train_set: list[str] = field(default_factory=list)
-    """overrides FIELD=VALUE of the training env only, on top of --set (repeatable): e.g.
-    initial_state=random for a random start at every reset, r_int_range=(0.01,100) for a
-    random r_int per swarm; the policy is still evaluated on the --set config"""
-    mappo: bool = True
-    """centralised critic (MAPPO); --no-mappo gives IPPO"""
-    seed: int = 0
-    """seed of the env, the networks and the sampling"""
-    num_envs: int = 32
-    """swarms simulated in parallel (the env's batch)"""
-    train_T: float = 0.0
-    """episode length T of the training env (0: the config's T); the actor never sees the
-    time, so a policy trained on short episodes acts the same in long ones"""
-    total_iters: int = 40
-    """training iterations, each one episode of every swarm"""
-    epochs: int = 4
-    """PPO epochs over each batch"""
-    minibatch: int = 4096
-    """frames (swarm-steps) per minibatch"""
-    lr: float = 1e-3
-    """Adam learning rate"""
-    gamma: float = 0.999
-    """discount per step"""
-    lmbda: float = 0.99
-    """GAE lambda"""
-    clip: float = 0.5
-    """PPO clip epsilon (wide: the switching probabilities must move by orders of
-    magnitude, and a ratio clipped at 1.2 lets a rare action grow only 20% per epoch)"""
-    entropy: float = 0.001
-    """entropy bonus coefficient"""
-    hidden: int = 64
-    """units in each of the two hidden layers"""
-    critic_input: str = "mean"
-    """what MAPPO's centralised critic reads: "mean" the swarm's mean observation (the
-    fractions of robots in each mode, the mean rates: the counts the team's value depends
-    on, whatever the robots' order), "concat" every robot's observation side by side.
-    IPPO's critic reads the robot's own observation either way"""
-    switch_prior: float = 0.01
-    """probability of switching per step of the untrained actor (its output bias)"""
-    obs_scale: str = "count"
-    """how the windowed rates enter the networks: "count" log1p(rate * tau_window), the
-    log of the window's count; "log1p" log1p(rate), which is about the rate itself (the
-    rates are 0.0003-0.1/s in meanfield, so nearly invisible)"""
-    action_mask: bool = True
-    """train on the env's action mask (TorchRL's MaskedCategorical): a robot in PL_dagger,
-    whose action the env ignores, has the one action "keep" with probability 1, so its
-    sample adds nothing to the policy gradient instead of the team's advantage as noise.
-    The trained actor acts the same either way (the ignored actions change nothing)"""
-    decision_every: float = 0.0
-    """seconds between the robots' decisions (0: every step): the env steps that many
-    seconds per action, a switch acting at once and the modes kept in between, and the
-    trained policy acts on the same grid when evaluated"""
-    eval_every: int = 0
-    """evaluate the policy with the shared harness every this many iterations (0: never)"""
-    eval_runs: int = 64
-    """swarms per periodic evaluation (full-length episodes of the config)"""
-    select: str = "last"
-    """which actor becomes policy.pt: "last" the final one, "best" the one whose periodic
-    evaluation (--eval-every, on its own seeds) was highest, for runs that peak and then
-    drift; the log marks the chosen iteration"""
-    tensorboard: bool = False
-    """also log every row to TensorBoard, under out/tb"""
-    checkpoint_every: int = 5
-    """write a checkpoint every this many iterations (and at the end)"""
-    out: str = "runs/mappo"
-    """folder for checkpoints, the CSV log and the trained policy"""
-    resume: bool = False
-    """continue from out/checkpoint.pt"""
-
+from .args import CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps, saved_args
+from .networks import build_modules
 
 # log columns that measure the machine, not the training (they differ between reruns)
 TIMING_KEYS = ("collect_fps", "train_fps", "seconds")
-RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
-# the actor's inputs: everything but the time, so that the learned rule is stationary like
-# every baseline's and does not depend on the episode length it was trained with
-ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fraction"]
-
-
-OBS_SCALES = ("count", "log1p")
-CRITIC_INPUTS = ("mean", "concat")
-SELECTIONS = ("last", "best")
-
-
-class SwarmMeanCritic(nn.Module):
-    """A centralised value from the swarm's mean (scaled) observation: an MLP on the
-    mean over robots, the one value given to every robot, (..., N, 1)."""
-
-    def __init__(self, hidden: int) -> None:
-        super().__init__()
-        self.mlp = MLP(in_features=OBS_DIM, out_features=1, depth=2, num_cells=hidden,
-                       activation_class=nn.Tanh)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        value = self.mlp(obs.mean(dim=-2, keepdim=True))
-        return value.expand(*obs.shape[:-1], 1)
-
-
-class ObsScale(nn.Module):
-    """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
-    each first multiplied by ``rate_scale`` (seconds), then the columns in ``keep`` (all of
-    them by default)."""
-
-    def __init__(self, keep: list[int] | None = None, rate_scale: float = 1.0) -> None:
-        super().__init__()
-        self.keep = keep
-        self.rate_scale = rate_scale
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        out = obs.clone()
-        out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS] * self.rate_scale)
-        return out if self.keep is None else out[..., self.keep]
-
-
-def rate_scale(args: Args, window: float) -> float:
-    """The factor on the rates before log1p: the window (s) for "count", else 1."""
-    return window if args.obs_scale == "count" else 1.0
-
-
-def build_modules(N: int, args: Args, window: float = 1.0):
-    """Actor and critic; ``window`` is the config's tau_window (s), which the "count"
-    observation scaling multiplies the rates by."""
-    scale = rate_scale(args, window)
-    torch.manual_seed(args.seed)
-    policy_mlp = MultiAgentMLP(
-        n_agent_inputs=len(ACTOR_COLUMNS), n_agent_outputs=2, n_agents=N, centralised=False,
-        share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
-    # start from a rule that rarely switches: a uniform one throws the swarm into PL_dagger
-    # half of the steps, which teaches nothing about the states that matter
-    with torch.no_grad():
-        last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
-        logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
-        policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
-    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS, scale), policy_mlp)
-    if args.action_mask:
-        dist_keys = {"logits": ("agents", "logits"), "mask": ("agents", "action_mask")}
-        dist_class = MaskedCategorical
-    else:
-        dist_keys, dist_class = [("agents", "logits")], torch.distributions.Categorical
-    actor = ProbabilisticActor(
-        TensorDictModule(actor_net, in_keys=[("agents", "observation")],
-                         out_keys=[("agents", "logits")]),
-        in_keys=dist_keys, out_keys=[("agents", "action")], distribution_class=dist_class,
-        return_log_prob=True, log_prob_key=("agents", "action_log_prob"))
-    # MAPPO: one value of the whole swarm, from its mean observation or from every robot's
-    # observation (MultiAgentMLP computes it once and gives it to every agent); IPPO: each
-    # robot's own observation
-    if args.mappo and args.critic_input == "mean":
-        value_net = SwarmMeanCritic(args.hidden)
-    else:
-        value_net = MultiAgentMLP(
-            n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
-            share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
-    critic_net = nn.Sequential(ObsScale(rate_scale=scale), value_net)
-    critic = TensorDictModule(critic_net, in_keys=[("agents", "observation")],
-                              out_keys=[("agents", "state_value")])
-    return actor, critic
-
-
 def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Args):
@@ -259,11 +93,6 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     return args
 
 
-def decision_steps(args: Args, dt: float) -> int:
-    """Core steps per decision."""
-    return max(1, steps_for(args.decision_every, dt)) if args.decision_every else 1
-
-
 def _help(name: str) -> str:
     # argparse formats help with %, so a literal one must be doubled
     return Args.__doc_fields__[name].replace("%", "%%")
@@ -276,22 +105,6 @@ def _configs(args: Args):
     if args.train_T:
         train_fields["T"] = args.train_T
     return cfg, cfg.replace(**train_fields)
-
-
-def _field_docs() -> dict[str, str]:
-    """The string literal under each Args field, for --help."""
-    import ast
-    import inspect
-
-    tree = ast.parse(inspect.getsource(Args))
-    docs, body = {}, tree.body[0].body
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            docs[node.target.id] = nxt.value.value
-    return docs
-
-
-Args.__doc_fields__ = _field_docs()
 
 
 def _overrides(items: list[str]) -> dict:
@@ -474,17 +287,16 @@ def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
 
 def _baseline_row(cfg, args: Args) -> dict:
     """The adaptive rule's simulated steady state and the analytic optimum, for reference."""
-    from baselines import AdaptiveSwitching
+    from baselines.adaptive import PAPER_ALPHA, AdaptiveSwitching
     from sacrifice_env.analytic import analytic_optimum
 
+    alpha = PAPER_ALPHA.get(cfg.preset, 0.01 if cfg.spatial else 1.0)
     if cfg.spatial:
         # paper section 6: the rule reads the effective rate; no mean-field optimum applies
-        from sacrifice_env.hardware import ALPHA
-
-        rule = AdaptiveSwitching(alpha=ALPHA, rate="effective", warmup="pl")
+        rule = AdaptiveSwitching(alpha=alpha, rate="effective", warmup="pl")
         optimum = math.nan
     else:
-        rule = AdaptiveSwitching(alpha=0.01 if cfg.preset == "meanfield" else 1.0)
+        rule = AdaptiveSwitching(alpha=alpha)
         optimum = float(analytic_optimum(cfg.N, cfg.r_L, cfg.r_int, cfg.tau_p).productivity)
     adaptive = evaluate(rule, cfg, args.eval_runs, seed=10_000)
     return {"adaptive_steady": adaptive.steady_summary.mean, "optimum": optimum}
@@ -494,21 +306,6 @@ def _baseline_row(cfg, args: Args) -> dict:
 # log, and how often to evaluate (evaluation draws from its own generator only)
 _RESUMABLE_CHANGES = {"total_iters", "checkpoint_every", "resume", "out", "tensorboard",
                       "eval_every", "eval_runs", "select"}
-
-
-# the values of options that older files do not record: what training did before they existed
-LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
-               "action_mask": False, "select": "last"}
-
-
-def saved_args(saved: dict, path) -> Args:
-    """The training arguments a policy or checkpoint file records, older files' missing
-    options filled with what training did before they existed."""
-    unknown = sorted(set(saved) - {f.name for f in dataclasses.fields(Args)})
-    if unknown:
-        raise files.FileFormatError(f"file {str(path)!r} records training options this "
-                                    f"version does not know: {', '.join(unknown)}")
-    return Args(**{**LEGACY_ARGS, **saved})
 
 
 def _check_resumable(saved: dict, args: Args) -> None:

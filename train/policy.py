@@ -10,11 +10,12 @@ from baselines import Policy
 from sacrifice_env import SwarmConfig
 
 from . import files
-from .mappo import build_modules, decision_steps, saved_args
+from .args import decision_steps, saved_args
+from .networks import build_modules
 
 
 class ActorPolicy(Policy):
-    """The actor of :func:`train.mappo.build_modules` as a :class:`baselines.Policy`.
+    """The actor of :func:`train.networks.build_modules` as a :class:`baselines.Policy`.
 
     By default it samples its actions, as it did in training: a learned rule that switches
     with a small probability per step (a rate) does not switch at all when made greedy.

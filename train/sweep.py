@@ -13,7 +13,7 @@ from its last checkpoint, so the command can be stopped and started again at any
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
 are ``mappo_meanfield_general_seed<s>``. Evaluating the trained policies is part of
-``sacrifice reproduce`` (``sacrifice_env.learned`` and ``sacrifice_env.hardware``).
+``sacrifice reproduce`` (``experiments.learned`` and ``experiments.hardware``).
 """
 
 from __future__ import annotations

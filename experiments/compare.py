@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analytic
-from .config import SwarmConfig
-from .evaluate import evaluate, predict
-from .outputs import commit, csv_text, save_figure, write_atomic
+from sacrifice_env import analytic
+from sacrifice_env.config import SwarmConfig
+from sacrifice_env.evaluate import evaluate, predict
+from sacrifice_env.outputs import commit, csv_text, save_figure, write_atomic
 
 
 def compare(cfg: SwarmConfig, runs: int, seed: int, alpha: float, progress: bool = False):

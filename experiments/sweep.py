@@ -10,9 +10,9 @@ import math
 import numpy as np
 import torch
 
-from .config import SwarmConfig
-from .evaluate import evaluate
-from .memory import check_batch
+from sacrifice_env.config import SwarmConfig
+from sacrifice_env.evaluate import evaluate
+from sacrifice_env.memory import check_batch
 
 BATCHED = ("r_int", "initial_pl")
 

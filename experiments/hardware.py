@@ -31,13 +31,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import geometry
-from .config import SwarmConfig, make_config
-from .core import AgentState, Simulator
-from .evaluate import Summary, evaluate
-from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
+from baselines.adaptive import PAPER_ALPHA
+from sacrifice_env import geometry
+from sacrifice_env.config import SwarmConfig, make_config
+from sacrifice_env.core import AgentState, Simulator
+from sacrifice_env.evaluate import Summary, evaluate
+from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
-ALPHA = 0.01
+ALPHA = PAPER_ALPHA["cylinder10"]
 ALPHAS = (0.01, 0.1, 1.0)
 RUNS = 30
 SEED = 0
@@ -388,6 +389,7 @@ def figures(out: Path) -> dict[str, float]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from baselines import IndividualSwitching
 
     form = make_config("formation3")

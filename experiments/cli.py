@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analytic
-from .config import PRESETS, make_config
-from .outputs import commit, csv_text, unwritable, write_atomic
+from sacrifice_env import analytic
+from sacrifice_env.config import PRESETS, make_config
+from sacrifice_env.outputs import commit, csv_text, unwritable, write_atomic
 
 POLICIES = ("fixed", "optimal_fixed", "individual", "adaptive")
 
@@ -137,7 +137,7 @@ def cmd_analytic(args) -> int:
              else np.geomspace(args.r_int_min, args.r_int_max, args.points))
     N, r_L, tau_p, alpha = args.N, args.r_L, args.tau_p, args.alpha
     if args.certify:
-        from .count_mdp import certified_optimum, count_states
+        from sacrifice_env.count_mdp import certified_optimum, count_states
 
         try:
             count_states(N)
@@ -176,7 +176,7 @@ def cmd_analytic(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import evaluate, predict
+    from sacrifice_env.evaluate import evaluate, predict
 
     cfg = _config(args)
     policy = _policy(args, cfg)
@@ -338,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return train_main(argv[1:], prog="sacrifice train")
     if argv[:1] == ["trajectories"]:
-        from .trajectories import main as trajectories_main
+        from sacrifice_env.trajectories import main as trajectories_main
 
         trajectories_main(argv[1:], prog="sacrifice trajectories")
         return 0

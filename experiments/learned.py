@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analytic
-from .config import make_config
-from .evaluate import Summary, evaluate
-from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
+from baselines.adaptive import PAPER_ALPHA
+from sacrifice_env import analytic
+from sacrifice_env.config import make_config
+from sacrifice_env.evaluate import Summary, evaluate
+from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
 NOTES = {
     "meanfield": "Steady state (last half of T = 1000 s, 64 runs per policy; {seeds}). "
@@ -47,7 +48,7 @@ FEEDBACK_NOTE = (
     "(16 runs per N_PL, seed 1000), per r_int: {fixed}.")
 EVAL_RUNS = 64
 EVAL_SEED = 7
-ALPHA = {"meanfield": 0.01, "paper_abm": 1.0}  # Fig. 4's alpha; Fig. 5c's alpha
+ALPHA = PAPER_ALPHA  # Fig. 4's alpha on meanfield; Fig. 5c's on paper_abm
 PRESETS = ("meanfield", "paper_abm")
 ALGOS = ("mappo", "ippo")
 # the generalist: MAPPO trained on meanfield over the whole r_int range (train.sweep),

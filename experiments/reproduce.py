@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analytic
-from .config import make_config
-from .outputs import commit, csv_text, read_csv, save_figure, write_atomic
+from sacrifice_env import analytic
+from sacrifice_env.config import make_config
+from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
+
 from .sweep import run_sweep
 
 FIG4 = dict(N=30, r_L=0.04, tau_p=100.0, alpha=0.01)
@@ -292,7 +293,7 @@ POLICY_MAP_R_INT = 1.0
 def certified(out: Path, quick: bool = False) -> list[dict]:
     """The optimum over all policies of the meanfield count MDP at Fig. 4's parameters,
     beside the family optimum: ``certified_optimum.csv`` and ``fig_certified_policy.png``."""
-    from .count_mdp import certified_optimum
+    from sacrifice_env.count_mdp import certified_optimum
 
     N, r_L, tau_p = FIG4["N"], FIG4["r_L"], FIG4["tau_p"]
     rows, solutions = [], {}

@@ -1,0 +1,127 @@
+"""The options of a training run (:class:`Args`, the flags of ``python -m train.mappo``) and
+how a saved run's options are read back, shared by the trainer and the trained policy."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from sacrifice_env.config import steps_for
+
+from . import files
+
+OBS_SCALES = ("count", "log1p")
+CRITIC_INPUTS = ("mean", "concat")
+SELECTIONS = ("last", "best")
+
+
+@dataclass
+class Args:
+    preset: str = "meanfield"
+    """config preset of the training env"""
+    set: list[str] = field(default_factory=list)
+    """config overrides FIELD=VALUE (repeatable)"""
+    train_set: list[str] = field(default_factory=list)
+    """overrides FIELD=VALUE of the training env only, on top of --set (repeatable): e.g.
+    initial_state=random for a random start at every reset, r_int_range=(0.01,100) for a
+    random r_int per swarm; the policy is still evaluated on the --set config"""
+    mappo: bool = True
+    """centralised critic (MAPPO); --no-mappo gives IPPO"""
+    seed: int = 0
+    """seed of the env, the networks and the sampling"""
+    num_envs: int = 32
+    """swarms simulated in parallel (the env's batch)"""
+    train_T: float = 0.0
+    """episode length T of the training env (0: the config's T); the actor never sees the
+    time, so a policy trained on short episodes acts the same in long ones"""
+    total_iters: int = 40
+    """training iterations, each one episode of every swarm"""
+    epochs: int = 4
+    """PPO epochs over each batch"""
+    minibatch: int = 4096
+    """frames (swarm-steps) per minibatch"""
+    lr: float = 1e-3
+    """Adam learning rate"""
+    gamma: float = 0.999
+    """discount per step"""
+    lmbda: float = 0.99
+    """GAE lambda"""
+    clip: float = 0.5
+    """PPO clip epsilon (wide: the switching probabilities must move by orders of
+    magnitude, and a ratio clipped at 1.2 lets a rare action grow only 20% per epoch)"""
+    entropy: float = 0.001
+    """entropy bonus coefficient"""
+    hidden: int = 64
+    """units in each of the two hidden layers"""
+    critic_input: str = "mean"
+    """what MAPPO's centralised critic reads: "mean" the swarm's mean observation (the
+    fractions of robots in each mode, the mean rates: the counts the team's value depends
+    on, whatever the robots' order), "concat" every robot's observation side by side.
+    IPPO's critic reads the robot's own observation either way"""
+    switch_prior: float = 0.01
+    """probability of switching per step of the untrained actor (its output bias)"""
+    obs_scale: str = "count"
+    """how the windowed rates enter the networks: "count" log1p(rate * tau_window), the
+    log of the window's count; "log1p" log1p(rate), which is about the rate itself (the
+    rates are 0.0003-0.1/s in meanfield, so nearly invisible)"""
+    action_mask: bool = True
+    """train on the env's action mask (TorchRL's MaskedCategorical): a robot in PL_dagger,
+    whose action the env ignores, has the one action "keep" with probability 1, so its
+    sample adds nothing to the policy gradient instead of the team's advantage as noise.
+    The trained actor acts the same either way (the ignored actions change nothing)"""
+    decision_every: float = 0.0
+    """seconds between the robots' decisions (0: every step): the env steps that many
+    seconds per action, a switch acting at once and the modes kept in between, and the
+    trained policy acts on the same grid when evaluated"""
+    eval_every: int = 0
+    """evaluate the policy with the shared harness every this many iterations (0: never)"""
+    eval_runs: int = 64
+    """swarms per periodic evaluation (full-length episodes of the config)"""
+    select: str = "last"
+    """which actor becomes policy.pt: "last" the final one, "best" the one whose periodic
+    evaluation (--eval-every, on its own seeds) was highest, for runs that peak and then
+    drift; the log marks the chosen iteration"""
+    tensorboard: bool = False
+    """also log every row to TensorBoard, under out/tb"""
+    checkpoint_every: int = 5
+    """write a checkpoint every this many iterations (and at the end)"""
+    out: str = "runs/mappo"
+    """folder for checkpoints, the CSV log and the trained policy"""
+    resume: bool = False
+    """continue from out/checkpoint.pt"""
+
+
+def _field_docs() -> dict[str, str]:
+    """The string literal under each Args field, for --help."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(Args))
+    docs, body = {}, tree.body[0].body
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+Args.__doc_fields__ = _field_docs()
+
+
+def decision_steps(args: Args, dt: float) -> int:
+    """Core steps per decision."""
+    return max(1, steps_for(args.decision_every, dt)) if args.decision_every else 1
+
+
+# the values of options that older files do not record: what training did before they existed
+LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
+               "action_mask": False, "select": "last"}
+
+
+def saved_args(saved: dict, path) -> Args:
+    """The training arguments a policy or checkpoint file records, older files' missing
+    options filled with what training did before they existed."""
+    unknown = sorted(set(saved) - {f.name for f in dataclasses.fields(Args)})
+    if unknown:
+        raise files.FileFormatError(f"file {str(path)!r} records training options this "
+                                    f"version does not know: {', '.join(unknown)}")
+    return Args(**{**LEGACY_ARGS, **saved})

@@ -1,0 +1,94 @@
+"""The actor and critic networks of MAPPO and IPPO, from TorchRL's modules."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, MaskedCategorical, MultiAgentMLP, ProbabilisticActor
+
+from sacrifice_env import OBS_DIM, OBS_FIELDS
+
+from .args import Args
+
+RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
+# the actor's inputs: everything but the time, so that the learned rule is stationary like
+# every baseline's and does not depend on the episode length it was trained with
+ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fraction"]
+
+
+class SwarmMeanCritic(nn.Module):
+    """A centralised value from the swarm's mean (scaled) observation: an MLP on the
+    mean over robots, the one value given to every robot, (..., N, 1)."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.mlp = MLP(in_features=OBS_DIM, out_features=1, depth=2, num_cells=hidden,
+                       activation_class=nn.Tanh)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        value = self.mlp(obs.mean(dim=-2, keepdim=True))
+        return value.expand(*obs.shape[:-1], 1)
+
+
+class ObsScale(nn.Module):
+    """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
+    each first multiplied by ``rate_scale`` (seconds), then the columns in ``keep`` (all of
+    them by default)."""
+
+    def __init__(self, keep: list[int] | None = None, rate_scale: float = 1.0) -> None:
+        super().__init__()
+        self.keep = keep
+        self.rate_scale = rate_scale
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        out = obs.clone()
+        out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS] * self.rate_scale)
+        return out if self.keep is None else out[..., self.keep]
+
+
+def rate_scale(args: Args, window: float) -> float:
+    """The factor on the rates before log1p: the window (s) for "count", else 1."""
+    return window if args.obs_scale == "count" else 1.0
+
+
+def build_modules(N: int, args: Args, window: float = 1.0):
+    """Actor and critic; ``window`` is the config's tau_window (s), which the "count"
+    observation scaling multiplies the rates by."""
+    scale = rate_scale(args, window)
+    torch.manual_seed(args.seed)
+    policy_mlp = MultiAgentMLP(
+        n_agent_inputs=len(ACTOR_COLUMNS), n_agent_outputs=2, n_agents=N, centralised=False,
+        share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
+    # start from a rule that rarely switches: a uniform one throws the swarm into PL_dagger
+    # half of the steps, which teaches nothing about the states that matter
+    with torch.no_grad():
+        last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
+        logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
+        policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
+    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS, scale), policy_mlp)
+    if args.action_mask:
+        dist_keys = {"logits": ("agents", "logits"), "mask": ("agents", "action_mask")}
+        dist_class = MaskedCategorical
+    else:
+        dist_keys, dist_class = [("agents", "logits")], torch.distributions.Categorical
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=[("agents", "observation")],
+                         out_keys=[("agents", "logits")]),
+        in_keys=dist_keys, out_keys=[("agents", "action")], distribution_class=dist_class,
+        return_log_prob=True, log_prob_key=("agents", "action_log_prob"))
+    # MAPPO: one value of the whole swarm, from its mean observation or from every robot's
+    # observation (MultiAgentMLP computes it once and gives it to every agent); IPPO: each
+    # robot's own observation
+    if args.mappo and args.critic_input == "mean":
+        value_net = SwarmMeanCritic(args.hidden)
+    else:
+        value_net = MultiAgentMLP(
+            n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
+            share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
+    critic_net = nn.Sequential(ObsScale(rate_scale=scale), value_net)
+    critic = TensorDictModule(critic_net, in_keys=[("agents", "observation")],
+                              out_keys=[("agents", "state_value")])
+    return actor, critic
