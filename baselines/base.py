@@ -83,10 +83,14 @@ def pettingzoo_actions(
 ) -> dict[str, int]:
     """The actions of ``policy`` for the PettingZoo parallel env, as ``{agent: 0 or 1}``.
 
-    ``agents`` is ``env.agents`` (robot order); their observations are stacked into one
-    swarm, a (1, N, OBS_DIM) batch, as the batched core would give them."""
+    ``agents`` is ``env.agents`` (robot order); their observations (the vectors, or the
+    dicts of ``dict_observations=True``) are stacked into one swarm, a (1, N, OBS_DIM)
+    batch, as the batched core would give them."""
     if not agents:  # after truncation: nobody left to act
         return {}
-    batch = torch.from_numpy(np.stack([observations[a] for a in agents])).unsqueeze(0)
+    rows = [observations[a] for a in agents]
+    if isinstance(rows[0], Mapping):
+        rows = [row["observation"] for row in rows]
+    batch = torch.from_numpy(np.stack(rows)).unsqueeze(0)
     switch = policy.act(batch)[0].tolist()
     return {a: int(s) for a, s in zip(agents, switch)}

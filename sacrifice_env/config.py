@@ -402,6 +402,7 @@ DEFAULT_PRESET = "paper_abm"
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(SwarmConfig))
 _ALIASES = {"tau_L": "r_L", "tau_int": "r_int"}
+_DEFAULT_DT = next(f.default for f in dataclasses.fields(SwarmConfig) if f.name == "dt")
 
 
 def make_config(preset: str | None = DEFAULT_PRESET, **overrides: Any) -> SwarmConfig:
@@ -420,11 +421,12 @@ def make_config(preset: str | None = DEFAULT_PRESET, **overrides: Any) -> SwarmC
 
 
 def _apply_overrides(fields: dict[str, Any], overrides: dict[str, Any]) -> None:
-    unknown = sorted(set(overrides) - set(_FIELDS) - set(_ALIASES) - {"preset"})
+    names = (*_FIELDS, *_ALIASES, "max_cycles")
+    unknown = sorted(set(overrides) - set(names) - {"preset"})
     if unknown:
-        raise ValueError(
-            f"unknown config field(s) {unknown}; valid fields: {sorted(_FIELDS + tuple(_ALIASES))}"
-        )
+        raise ValueError(f"unknown config field(s) {unknown}; valid fields: {sorted(names)}")
+    overrides = dict(overrides)
+    cycles = overrides.pop("max_cycles", None)
     if "preset" in overrides:
         raise ValueError("preset cannot be overridden: pass it as make_config(preset=...)")
     for time_name, rate_name in _ALIASES.items():
@@ -438,6 +440,17 @@ def _apply_overrides(fields: dict[str, Any], overrides: dict[str, Any]) -> None:
             fields[rate_name] = 1.0 / float(value)
         else:
             fields[name] = value
+    if cycles is not None:
+        # PettingZoo's name for the episode length: steps, so T = max_cycles * dt
+        if "T" in overrides:
+            raise ValueError("give max_cycles or T, not both")
+        if not _is_int(cycles) or not 1 <= cycles <= MAX_STEPS:
+            raise ValueError(f"max_cycles={cycles!r} out of range: must be an int in "
+                             f"[1, {MAX_STEPS}] (steps per episode, T / dt)")
+        dt = fields.get("dt", _DEFAULT_DT)
+        if not _is_real(dt) or not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt={dt!r} out of range: must be a finite float > 0")
+        fields["T"] = int(cycles) * float(dt)
 
 
 def _trajectory_data(name_or_path: str):

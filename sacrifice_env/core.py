@@ -65,6 +65,7 @@ def check_seed(seed, name: str = "seed") -> int | None:
     return seed
 
 
+_RATE_COLUMNS = (OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective"))
 # Rows indexed by AgentState code: the lost flag and the one-hot mode of the observation.
 _CODE_FEATURES = torch.tensor(
     [[0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=torch.float32
@@ -122,6 +123,7 @@ class Simulator:
         self._skip_idle = self.device.type == "cpu"
         # int8 window counters hold any step with at most 127 events; denser schedules use int16
         max_rate = cfg.max_r_int if self.r_int is None else float(self.r_int.max())
+        self._max_rate = max_rate
         small = cfg.N <= 128 if self._spatial else max_rate * cfg.dt <= 20
         self._window_dtype = torch.int8 if small else torch.int16
         self._window_max = torch.iinfo(self._window_dtype).max
@@ -442,6 +444,32 @@ class Simulator:
         t = 0)."""
         covered = torch.clamp(state.t, min=1, max=self._W).to(torch.float32).mul_(self.cfg.dt)
         return state.window_sum / covered.view(-1, 1, 1)
+
+    @property
+    def rate_high(self) -> float:
+        """The largest windowed rate (1/s) an observation can hold. In one step a robot
+        counts at most ``per_step`` interactions: in the spatial model one per partner in
+        sight (N - 1), in the well-mixed models the window counter's limit, which
+        :meth:`draw` refuses to exceed. The rate is the window's count over the time it
+        covers, so it is at most ``per_step / dt`` (reached only by a robot in every event
+        of every step)."""
+        if self._spatial:
+            per_step = self.cfg.N - 1
+        elif self.cfg.interactions == "periodic":
+            # a fixed schedule: at most ceil(r_int * dt) events in any step
+            per_step = min(self._window_max, math.ceil(self._max_rate * self.cfg.dt))
+        else:
+            per_step = self._window_max
+        return float(per_step) / self.cfg.dt
+
+    def observation_high(self) -> torch.Tensor:
+        """(OBS_DIM,) float32 upper bounds of the observation, on the CPU (every lower bound
+        is 0): 1, but :attr:`rate_high` for the two rates, one float32 step above it since
+        the core's float32 division may round up."""
+        high = torch.ones(OBS_DIM, dtype=torch.float32)
+        rate = torch.tensor(self.rate_high, dtype=torch.float32)
+        high[list(_RATE_COLUMNS)] = torch.nextafter(rate, torch.tensor(torch.inf))
+        return high
 
     def observe(self, state: SwarmState, code: torch.Tensor | None = None) -> torch.Tensor:
         """B x N x OBS_DIM float32 observations, in the order of :data:`OBS_FIELDS`.

@@ -20,8 +20,10 @@ Agents: ``robot_0 ... robot_{N-1}``; they never leave before the episode ends.
 Action space
 ------------
 ``Discrete(2)``: 0 keep the current mode, 1 switch mode. A PL_dagger robot cannot switch:
-its action is ignored, and ``infos[agent]["action_mask"]`` is ``[1, 0]`` while it is in
-PL_dagger (``[1, 1]`` otherwise).
+its action is ignored. With ``dict_observations=True`` each observation carries the action
+mask, where PettingZoo's own masked envs put it: ``obs[agent]["action_mask"]``, int8,
+``[1, 0]`` while the robot is in PL_dagger and ``[1, 1]`` otherwise (read by PettingZoo's
+tests, TorchRL's ``PettingZooWrapper(use_mask=True)``, Tianshou and RLlib's masking).
 
 Observation space
 -----------------
@@ -36,14 +38,21 @@ index  name                  range       meaning
 3      mode_PL_dagger        {0, 1}
 4      mode_PL               {0, 1}
 5      pl_dagger_progress    [0, 1]      time spent in PL_dagger / tau_p (capped at 1)
-6      rate_all              [0, inf)    interactions in the last tau_window, per second
-7      rate_effective        [0, inf)    effective interactions (a DR with a PL or
+6      rate_all              [0, R]      interactions in the last tau_window, per second
+7      rate_effective        [0, R]      effective interactions (a DR with a PL or
                                          PL_dagger, counted for both), per second
 8      time_fraction         [0, 1]      t / T
 =====  ====================  ==========  ==============================================
 
 The windowed rates divide the count by the time the window covers so far,
-min(t, tau_window); both are 0 at t = 0. ``state()`` is every robot's observation
+min(t, tau_window); both are 0 at t = 0. Their bound R is finite and comes from the config
+(:attr:`Simulator.rate_high`): the most interactions one robot can count in a step, over
+dt. That is (N - 1) / dt in the spatial model, ceil(r_int * dt) / dt with periodic
+interactions (50/s for ``paper_abm``) and the window counter's limit with Poisson ones:
+127 / dt (508/s for ``meanfield``, orders of magnitude above the actual rates), or
+32767 / dt where r_int * dt > 20.
+``dict_observations=True`` makes each observation ``{"observation": <the vector>,
+"action_mask": int8 (2,)}`` with a ``Dict`` space. ``state()`` is every robot's observation
 (robot order) followed by the fraction of the swarm in each of the four states.
 
 Reward
@@ -56,10 +65,12 @@ it ends not lost, its own productivity; the mean over robots of these returns is
 
 Infos
 -----
-Every robot, at reset and at every step, the same numeric keys: ``state`` (an
-:class:`~sacrifice_env.core.AgentState` code: 0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL),
-``gamma``, ``action_mask`` (int8, shape 2) and ``productivity`` (steps spent not lost so
-far / steps in the episode: its final value is the robot's share of the return).
+Every robot, at reset and at every step, the same keys, plain Python numbers so that
+``json.dumps(infos)`` works: ``state`` (an :class:`~sacrifice_env.core.AgentState` code:
+0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL), ``gamma`` and ``productivity`` (steps spent
+not lost so far / steps in the episode: its final value is the robot's share of the
+return). The action mask is not an info: PettingZoo's tests sample with an info's mask
+only as an ndarray, which JSON cannot write, so it lives in the dict observation.
 
 Starting state
 --------------
@@ -77,7 +88,8 @@ return are the caller's own arrays: writing into them changes nothing in the env
 
 Episode end
 -----------
-No termination. Every robot is truncated after T / dt steps. The parallel env raises
+No termination. Every robot is truncated after T / dt steps; ``max_cycles``, PettingZoo's
+name for that number, may be given instead of ``T`` (``T = max_cycles * dt``). The parallel env raises
 ``ValueError`` when stepped after that or before ``reset``; the AEC env (``env()``) leaves
 call order to PettingZoo's ``OrderEnforcingWrapper``, which asserts before ``reset`` and
 warns after the end, and checks each action when its agent takes it (:class:`ActionCheck`):
@@ -86,7 +98,8 @@ the env unchanged.
 
 Arguments
 ---------
-``parallel_env(preset="paper_abm", render_mode=None, device="cpu", **fields)``: any field
+``parallel_env(preset="paper_abm", render_mode=None, device="cpu",
+dict_observations=False, **fields)``: ``max_cycles`` or any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
 initial_pl, reward, initial_state, random_pl_max, r_int_range``, and for the spatial model ``trajectories, placement, sensor_height,
@@ -104,7 +117,10 @@ Version history
 - v0: first release (well-mixed model). Later added without changing the well-mixed
   dynamics: the spatial model (drift loss, spatial interactions, presets ``cylinder10``
   and ``formation3``), the rgb_array / human renderings, and the reset distributions
-  (``initial_state``, ``r_int_range``; their defaults are the old start).
+  (``initial_state``, ``r_int_range``; their defaults are the old start). Then, for
+  third-party trainers: ``max_cycles``, finite rate bounds (they were ``inf``), and
+  ``dict_observations``, which now carries the action mask that ``infos`` held (as an
+  int8 array, which kept ``json.dumps(infos)`` from working).
 """
 
 from __future__ import annotations
@@ -130,7 +146,6 @@ _STATE_CHARS = {
     AgentState.PL: "P",
 }
 _OBS_LOW = np.zeros(OBS_DIM, dtype=np.float32)
-_OBS_HIGH = np.array([1, 1, 1, 1, 1, 1, np.inf, np.inf, 1], dtype=np.float32)
 
 
 class SacrificeParallelEnv(ParallelEnv):
@@ -152,6 +167,7 @@ class SacrificeParallelEnv(ParallelEnv):
         preset: str | None = DEFAULT_PRESET,
         render_mode: str | None = None,
         device: str | torch.device = "cpu",
+        dict_observations: bool = False,
         **fields: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -159,18 +175,27 @@ class SacrificeParallelEnv(ParallelEnv):
                 f"render_mode={render_mode!r} unknown; valid values: "
                 f"{[None] + self.metadata['render_modes']}"
             )
+        if not isinstance(dict_observations, (bool, np.bool_)):
+            raise ValueError(f"dict_observations={dict_observations!r}: must be True or False")
         self.config = make_config(preset, **fields)
+        self.dict_observations = bool(dict_observations)
         self.render_mode = render_mode
         self.sim = Simulator(self.config, device)
         N = self.config.N
         self.possible_agents = [f"robot_{i}" for i in range(N)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
-        self._obs_space = gymnasium.spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
+        obs_high = self.sim.observation_high().numpy()
+        self._obs_space = gymnasium.spaces.Box(_OBS_LOW, obs_high, dtype=np.float32)
+        if self.dict_observations:
+            # the layout of PettingZoo's own masked envs (the classic games)
+            self._obs_space = gymnasium.spaces.Dict({
+                "observation": self._obs_space,
+                "action_mask": gymnasium.spaces.Box(0, 1, shape=(2,), dtype=np.int8)})
         self._act_space = gymnasium.spaces.Discrete(2)
         self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
         self.action_spaces = {a: self._act_space for a in self.possible_agents}
-        state_high = np.concatenate([np.tile(_OBS_HIGH, N), np.ones(4, dtype=np.float32)])
+        state_high = np.concatenate([np.tile(obs_high, N), np.ones(4, dtype=np.float32)])
         self.state_space = gymnasium.spaces.Box(
             np.zeros_like(state_high), state_high, dtype=np.float32
         )
@@ -290,19 +315,21 @@ class SacrificeParallelEnv(ParallelEnv):
         self._code = code[0].tolist()
         self._prod = self.sim.productivity(self._state)[0].tolist()
 
-    def _obs_dict(self) -> dict[str, np.ndarray]:
+    def _obs_dict(self) -> dict[str, Any]:
         # rows of a copy: the caller may normalise them in place without touching the env
-        return dict(zip(self.possible_agents, self._obs.copy()))
+        rows = self._obs.copy()
+        if not self.dict_observations:
+            return dict(zip(self.possible_agents, rows))
+        masks = np.where(np.array(self._code)[:, None] == _PL_DAGGER_CODE, _MASK_PL_DAGGER,
+                         _MASK_FREE)
+        return {a: {"observation": row, "action_mask": mask}
+                for a, row, mask in zip(self.possible_agents, rows, masks)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
+        # plain Python values only, so that loggers can write them as JSON
         gamma = self._obs[:, 0].tolist()
         return {
-            a: {
-                "state": code,
-                "gamma": g,
-                "action_mask": _MASK_PL_DAGGER if code == _PL_DAGGER_CODE else _MASK_FREE,
-                "productivity": p,
-            }
+            a: {"state": code, "gamma": g, "productivity": p}
             for a, code, g, p in zip(self.possible_agents, self._code, gamma, self._prod)
         }
 

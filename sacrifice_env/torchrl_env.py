@@ -58,12 +58,15 @@ class SacrificeEnv(EnvBase):
         self._generator = torch.Generator(device=self.device)
         self._generator.seed()
         self._swarms = None
+        # the one group and its agents, named as in the PettingZoo env (the attribute
+        # TorchRL's VmasEnv and PettingZooWrapper have, which multi-agent code reads)
+        self.group_map = {"agents": [f"robot_{i}" for i in range(self.config.N)]}
         self._make_specs()
 
     def _make_specs(self) -> None:
         B, N = self.batch_size[0], self.config.N
         dev = self.device
-        high = torch.tensor([1, 1, 1, 1, 1, 1, torch.inf, torch.inf, 1], dtype=torch.float32)
+        high = self.sim.observation_high()
         state_high = torch.cat([high.repeat(N), torch.ones(4)])
         self.observation_spec = Composite(
             agents=Composite(

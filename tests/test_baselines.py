@@ -299,7 +299,7 @@ def test_every_baseline_runs_a_pettingzoo_episode(policy):
     initial_pl = policy.initial_pl(make_config(preset, **fields))
     if initial_pl is not None:
         fields["initial_pl"] = initial_pl
-    env = parallel_env(preset=preset, **fields)
+    env = parallel_env(preset=preset, dict_observations=True, **fields)  # for the mask
     policy.reset(env.config, 1, torch.Generator().manual_seed(0))
     obs, infos = env.reset(seed=0)
     steps, masked, switches = 0, 0, 0
@@ -308,7 +308,7 @@ def test_every_baseline_runs_a_pettingzoo_episode(policy):
         assert list(actions) == env.agents
         for agent, a in actions.items():
             assert type(a) is int and env.action_space(agent).contains(a)
-            if infos[agent]["action_mask"][1] == 0:
+            if obs[agent]["action_mask"][1] == 0:
                 masked += 1
                 assert a == 0, f"{agent} asks to switch in PL_dagger at step {steps}"
         switches += sum(actions.values())

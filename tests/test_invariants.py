@@ -84,7 +84,6 @@ def _check_step(env, obs, infos, state):
             if gamma < env.config.gamma_thresh - margin:
                 assert code == NL
         assert 0.0 <= info["productivity"] <= 1.0
-        assert info["action_mask"].tolist() == ([1, 0] if code == PD else [1, 1])
     assert env.state_space.contains(state)
     fractions = state[-4:]
     assert fractions.tolist() == pytest.approx([codes.count(c) / N for c in range(4)], abs=1e-6)

@@ -30,17 +30,18 @@ CONFIGS = {
     "random_start": dict(preset="paper_abm", T=2.0, initial_state="random"),
     "random_r_int": dict(preset="meanfield", T=25.0, initial_state="random",
                          r_int_range=(0.01, 100.0)),
+    # the conventions of third-party trainers: the mask in a dict observation, the episode
+    # length as PettingZoo's max_cycles
+    "dict_observations": dict(preset="meanfield", N=6, T=50.0, initial_pl=2, tau_p=5.0,
+                              dict_observations=True),
+    "max_cycles": dict(preset="paper_abm", max_cycles=100),
 }
 
 
 @contextlib.contextmanager
 def warnings_as_errors():
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # The windowed interaction rates have no upper bound by design (DESIGN: finite
-        # bounds only where the quantity is bounded), so these two are expected.
-        warnings.filterwarnings("ignore", message="Agent's maximum observation space value is infinity")
-        warnings.filterwarnings("ignore", message="Environment's maximum state space value is infinity")
+        warnings.simplefilter("error")  # the spaces' bounds are finite: no infinity warning
         # the API tests call reset(options={"options": 1}); the env reads no options and
         # says so (tests/test_bad_input.py checks the warning)
         warnings.filterwarnings("ignore", message=r".*reset options \['options'\] are not read")
@@ -54,7 +55,7 @@ def test_parallel_api(name):
 
 
 @pytest.mark.parametrize("name", ["paper_abm", "meanfield", "initial_pl", "individual",
-                                  "random_r_int"])
+                                  "random_r_int", "dict_observations"])
 def test_aec_api(name):
     with warnings_as_errors():
         api_test(aec_env(**CONFIGS[name]), num_cycles=300)
@@ -131,8 +132,6 @@ def test_ansi_render_is_one_line_per_step():
 
 
 def _info_value_ok(value) -> bool:
-    if isinstance(value, np.ndarray):
-        return value.dtype == np.int8
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
@@ -142,7 +141,7 @@ def test_infos_same_numeric_keys_at_reset_and_every_step(name):
     frames = record_episode(env, seed=0, policy=random_policy(2, p_switch=0.1))
     reset_infos = frames[0][4]
     keys = set(reset_infos[env.possible_agents[0]])
-    assert {"state", "gamma", "action_mask", "productivity"} <= keys
+    assert keys == {"state", "gamma", "productivity"}
     for t, frame in enumerate(frames):
         infos = frame[4]
         assert set(infos) == set(env.possible_agents)
@@ -155,13 +154,14 @@ def test_infos_same_numeric_keys_at_reset_and_every_step(name):
 
 def test_action_mask_blocks_switching_exactly_in_pl_dagger():
     # long PL_dagger so that plenty of steps are spent in it
-    env = parallel_env(preset="meanfield", N=6, T=100.0, tau_p=20.0, initial_pl=2)
+    env = parallel_env(preset="meanfield", N=6, T=100.0, tau_p=20.0, initial_pl=2,
+                       dict_observations=True)
     frames = record_episode(env, seed=4, policy=random_policy(3, p_switch=0.2))
     seen = set()
     for frame in frames:
-        for info in frame[4].values():
+        for agent, info in frame[4].items():
             in_pd = info["state"] == AgentState.PL_dagger
             expected = [1, 0] if in_pd else [1, 1]
-            assert info["action_mask"].tolist() == expected
+            assert frame[0][agent]["action_mask"].tolist() == expected
             seen.add(in_pd)
     assert seen == {True, False}, "the episode never visited PL_dagger; the test proves nothing"

@@ -196,7 +196,6 @@ def test_spatial_batch_equals_single_runs():
 def test_spatial_presets_pass_the_pettingzoo_api_test(preset):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        warnings.filterwarnings("ignore", message=".*maximum (observation|state) space value is infinity")
         # PettingZoo's test passes reset(options={"options": 1}), which the env says it ignores
         warnings.filterwarnings("ignore", message=r".*reset options \['options'\] are not read")
         parallel_api_test(sacrifice_v0.parallel_env(preset=preset, T=20.0), num_cycles=1000)
