@@ -64,6 +64,7 @@ def test_resume_gives_the_same_numbers_as_an_uninterrupted_run(tmp_path):
     assert strip(resumed) == strip(whole)
     a = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)["actor"]
     b = torch.load(tmp_path / "b" / "policy.pt", weights_only=True)["actor"]
+    a, b = files.tensors(a), files.tensors(b)  # tensordict 0.11 adds metadata entries
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -324,6 +325,7 @@ def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
     # training is deterministic: a run stopped at the chosen iteration ends with that actor
     train(parse_args(args + ["--total-iters", str(chosen), "--out", str(tmp_path / "short")]))
     short = torch.load(tmp_path / "short" / "policy.pt", weights_only=True)["actor"]
+    short = files.tensors(short)
     assert all(torch.equal(saved["actor"][k], short[k]) for k in short)
     with pytest.raises(SystemExit):
         parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations

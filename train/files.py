@@ -59,18 +59,35 @@ def load(path: str | Path, kind: str) -> dict:
     return saved
 
 
+def tensors(state: dict) -> dict:
+    """The tensors of a state dict, without the metadata (a batch size, a device) that
+    tensordict 0.11 keeps in it and 0.14 does not, so that files move between the two."""
+    return {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+
+
+def load_into(module, saved: dict, path: str | Path, what: str) -> None:
+    """Load the saved state dict ``saved`` into ``module`` after :func:`check_fits`. Its
+    tensors are loaded; the module's own metadata entries (if its tensordict version has
+    any) complete it, whichever version wrote the file."""
+    check_fits(saved, module.state_dict(), path, what)
+    own = module.state_dict()
+    module.load_state_dict({**{k: v for k, v in own.items() if k not in tensors(own)},
+                            **tensors(saved)})
+
+
 def check_fits(saved: dict, expected: dict, path: str | Path, what: str) -> None:
-    """Refuse a saved state dict whose names or shapes differ from the module's: some
-    modules would otherwise broadcast a wrong-shaped tensor into their parameters."""
+    """Refuse a saved state dict whose tensors' names or shapes differ from the module's:
+    some modules would otherwise broadcast a wrong-shaped tensor into their parameters.
+    Entries that are not tensors (tensordict's metadata) are left out on both sides."""
     if not isinstance(saved, dict):
         raise FileFormatError(f"file {str(path)!r}: {what} is not a dict of tensors")
+    saved, expected = tensors(saved), tensors(expected)
     missing, extra = sorted(set(expected) - set(saved)), sorted(set(saved) - set(expected))
     if missing or extra:
         raise FileFormatError(f"file {str(path)!r}: {what} does not fit these networks "
                               f"(missing {missing[:3]}, unexpected {extra[:3]})")
     for name, tensor in expected.items():
         value = saved[name]
-        if not isinstance(value, torch.Tensor) or value.shape != tensor.shape:
-            shape = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
-            raise FileFormatError(f"file {str(path)!r}: {what} {name!r} has shape {shape}, "
-                                  f"these networks need {tuple(tensor.shape)}")
+        if value.shape != tensor.shape:
+            raise FileFormatError(f"file {str(path)!r}: {what} {name!r} has shape "
+                                  f"{tuple(value.shape)}, these networks need {tuple(tensor.shape)}")

@@ -14,8 +14,10 @@ the same numbers as a run that was never interrupted.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import dataclasses
+import inspect
 import io
 import json
 import math
@@ -38,6 +40,12 @@ from sacrifice_env.torchrl_env import SacrificeEnv
 from . import files
 from .args import CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps, saved_args
 from .networks import build_modules
+
+# torchrl 0.14 registers the policy's transforms with the env unless told not to; 0.11 (the
+# version BenchMARL needs) has no such option and does not
+_COLLECTOR_OPTIONS = ({"auto_register_policy_transforms": False}
+                      if "auto_register_policy_transforms"
+                      in inspect.signature(Collector.__init__).parameters else {})
 
 # log columns that measure the machine, not the training (they differ between reruns)
 TIMING_KEYS = ("collect_fps", "train_fps", "seconds")
@@ -156,9 +164,8 @@ def train(args: Args) -> list[dict]:
             raise files.FileFormatError(f"--resume: no checkpoint at {str(ckpt_path)!r}")
         ckpt = files.load(ckpt_path, "checkpoint")
         _check_resumable(ckpt["args"], args)
-        files.check_fits(ckpt["loss"], loss.state_dict(), ckpt_path, "the networks' state")
+        files.load_into(loss, ckpt["loss"], ckpt_path, "the networks' state")
         try:
-            loss.load_state_dict(ckpt["loss"])
             optim.load_state_dict(ckpt["optim"])
             start_iter, rows = int(ckpt["iteration"]), list(ckpt["log"])
         except (RuntimeError, KeyError, ValueError, TypeError) as err:
@@ -178,7 +185,7 @@ def train(args: Args) -> list[dict]:
     env.set_seed(args.seed)
     collector = Collector(env, actor, frames_per_batch=frames,
                           total_frames=frames * (args.total_iters - start_iter),
-                          reset_at_each_iter=True, auto_register_policy_transforms=False)
+                          reset_at_each_iter=True, **_COLLECTOR_OPTIONS)
     # generator states last, so that nothing done while building the collector shifts them
     if ckpt is not None:
         env._generator.set_state(ckpt["env_rng"])
@@ -226,7 +233,7 @@ def train(args: Args) -> list[dict]:
             row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
             if best is None or row["eval_steady"] > best["eval_steady"]:
                 best = {"iteration": it + 1, "eval_steady": row["eval_steady"],
-                        "actor": {k: v.clone() for k, v in actor.state_dict().items()}}
+                        "actor": copy.deepcopy(actor.state_dict())}
         rows.append(row)
         print(json.dumps(row))
         if logger is not None:

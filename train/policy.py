@@ -74,8 +74,7 @@ class LearnedPolicy(ActorPolicy):
             N, dt = int(self.config["N"]), float(self.config["dt"])
             window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
             actor, _ = build_modules(N, self.args, window)
-            files.check_fits(saved["actor"], actor.state_dict(), path, "the actor")
-            actor.load_state_dict(saved["actor"])
+            files.load_into(actor, saved["actor"], path, "the actor")
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0]
             raise files.FileFormatError(f"policy file {str(path)!r} does not hold an actor "
