@@ -210,9 +210,12 @@ def cmd_sweep(args) -> int:
         args.parser.error(str(err))
     try:
         rows = run_sweep(policy, cfg, args.x, xs, args.y, ys, args.runs, args.seed,
-                         progress=not args.json)
+                         progress=not args.json, ray=args.ray)
     except (ValueError, MemoryError) as err:
         args.parser.error(str(err))
+    except RuntimeError as err:  # a point that failed, here or on Ray
+        print(f"sacrifice sweep: {err}", file=sys.stderr)
+        return 1
     if _write_rows(args, rows):
         return 0
     print(f"{args.x:>12s} {args.y:>12s} {'steady':>8s} {'episode':>8s}")
@@ -243,9 +246,15 @@ def cmd_compare(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .reproduce import STEPS, reproduce
 
-    reproduce(Path(args.out_dir), quick=args.quick)
+    try:
+        reproduce(Path(args.out_dir), quick=args.quick, steps=args.steps or STEPS, ray=args.ray)
+    except RuntimeError as err:
+        print(f"sacrifice reproduce: {err}", file=sys.stderr)
+        return 1
+    except ValueError as err:
+        args.parser.error(str(err))
     return 0
 
 
@@ -297,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="values: a,b,c or START:STOP:COUNT[:log] (default 0.3:3000:30:log)")
     p.add_argument("--y", default="initial_pl", help="second field (default initial_pl)")
     p.add_argument("--y-values", default="0:29:30", help="values, as --x-values (default 0:29:30)")
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run each value of a field the core does not batch (not r_int or "
+                        "initial_pl) as a Ray task: auto, local or a cluster's address")
     p.add_argument("--out", help="CSV to write")
     p.set_defaults(func=cmd_sweep)
 
@@ -324,6 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="rebuild every table and figure in results/")
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
+    p.add_argument("--steps", nargs="+", choices=("fig4", "certified", "fig5", "compare",
+                                                  "hardware", "learned"),
+                   help="rebuild only these steps (default all); the others' files stay")
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run the learned-policy evaluation's points as Ray tasks: auto, "
+                        "local or a cluster's address (see python -m train.sweep --help)")
     p.set_defaults(func=cmd_reproduce)
 
     for action in sub.choices.values():

@@ -197,21 +197,25 @@ def _row(base: dict, strategy: str, analytic_value: float, per_seed: list, seeds
             "sim_to_optimum": pooled.mean / base["optimum"]}
 
 
-def learned(out: Path, policies: Path | None = None) -> dict[str, list[dict]]:
-    """Evaluate every preset's grid; write the CSVs and the figure. Returns rows by preset."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+def learned(out: Path, policies: Path | None = None, ray: str | None = None) -> dict[str, list[dict]]:
+    """Evaluate every preset's grid; write the CSVs and the figure. Returns rows by preset.
+    The points run in local processes, one per core, or with ``ray`` (an address, see
+    :func:`sacrifice_env.points.run`) as Ray tasks: the same rows either way. On a Ray
+    cluster, ``out`` must be on a file system that every node sees (the policies are read
+    from it and the feedback search's cache is written to it)."""
+    from sacrifice_env.points import report
+    from sacrifice_env.points import run as run_points
 
     policies = Path(policies) if policies is not None else out / "policies"
     grid = _grid()
-    points = [(p, r) for p in PRESETS for r in grid[p]]
-    context = multiprocessing.get_context("spawn")
-    workers = max(1, min(len(points), os.cpu_count() or 1))
+    cache = str((out / "feedback_search.csv").resolve())
+    points = [(p, r, str(policies.resolve()), cache) for p in PRESETS for r in grid[p]]
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        cache = str(out / "feedback_search.csv")
-        futures = [pool.submit(_point, p, r, str(policies), cache) for p, r in points]
-        results = [f.result() for f in futures]
+    outcomes = run_points(_point, points, ray=ray, workers=os.cpu_count() or 1,
+                          desc="learned-policy points")
+    if report(outcomes, "evaluation point"):
+        raise RuntimeError("learned-policy evaluation: some points failed (above)")
+    results = [o.value for o in outcomes]
     by_preset: dict[str, list[dict]] = {p: [] for p in PRESETS}
     for (p, _), rows in zip(points, results):
         by_preset[p] += rows

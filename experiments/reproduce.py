@@ -18,8 +18,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -470,41 +472,69 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
-def reproduce(out: Path, quick: bool = False) -> None:
+STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned")
+
+
+def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
+              ray: str | None = None) -> None:
+    """Rebuild ``out``: every step by default, or only ``steps`` (the others' files and
+    timings stay as they are; each step's timing is kept in ``timings.json`` as soon as
+    it is done, so an interrupted rebuild loses only the step it was in). ``ray`` runs the
+    learned-policy evaluation's points as Ray tasks (see :func:`experiments.learned.learned`)."""
     from .compare import compare, write_outputs
 
+    unknown = sorted(set(steps) - set(STEPS))
+    if unknown:
+        raise ValueError(f"unknown reproduce step(s) {unknown}; valid steps: {list(STEPS)}")
     out.mkdir(parents=True, exist_ok=True)
-    timings = {}
-    start = time.perf_counter()
-    fig4(out)
-    timings["Fig. 4"] = time.perf_counter() - start
-    start = time.perf_counter()
-    certified(out, quick=quick)
-    timings["certified optimum"] = time.perf_counter() - start
-    start = time.perf_counter()
-    fig5(out, quick=quick)
-    timings["Fig. 5 (2,700 runs)" if not quick else "Fig. 5 (quick)"] = time.perf_counter() - start
-    start = time.perf_counter()
-    cfg = make_config("meanfield", r_int=1.0)
-    args = argparse.Namespace(preset="meanfield", set=[("r_int", 1.0)], runs=64, seed=0,
-                              alpha=FIG4["alpha"])
-    rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=True)
-    write_outputs(rows, cfg, args, out)
-    timings["comparison"] = time.perf_counter() - start
-    from .hardware import run as hardware
+    saved = out / "timings.json"
+    timings = json.loads(saved.read_text()) if saved.exists() and set(steps) != set(STEPS) else {}
 
-    start = time.perf_counter()
-    if quick:
-        hardware(out, runs=4, recorded=2)
-    else:
-        hardware(out)
-    timings["section 6 (cylinder)" if not quick else "section 6 (quick)"] = time.perf_counter() - start
-    if list((out / "policies").glob("*.pt")):
+    def done(name: str, start: float) -> None:
+        timings[name] = time.perf_counter() - start
+        write_atomic(saved, json.dumps(timings, indent=1) + "\n")
+
+    if "fig4" in steps:
+        start = time.perf_counter()
+        fig4(out)
+        done("Fig. 4", start)
+    if "certified" in steps:
+        start = time.perf_counter()
+        certified(out, quick=quick)
+        done("certified optimum", start)
+    if "fig5" in steps:
+        start = time.perf_counter()
+        fig5(out, quick=quick)
+        done("Fig. 5 (2,700 runs)" if not quick else "Fig. 5 (quick)", start)
+    if "compare" in steps:
+        start = time.perf_counter()
+        cfg = make_config("meanfield", r_int=1.0)
+        args = argparse.Namespace(preset="meanfield", set=[("r_int", 1.0)], runs=64, seed=0,
+                                  alpha=FIG4["alpha"])
+        rows = compare(cfg, args.runs, args.seed, alpha=args.alpha, progress=True)
+        write_outputs(rows, cfg, args, out)
+        done("comparison", start)
+    if "hardware" in steps:
+        from .hardware import run as hardware
+
+        start = time.perf_counter()
+        if quick:
+            hardware(out, runs=4, recorded=2)
+        else:
+            hardware(out)
+        done("section 6 (cylinder)" if not quick else "section 6 (quick)", start)
+    if "learned" in steps and list((out / "policies").glob("*.pt")):
         from .learned import learned
 
         start = time.perf_counter()
-        learned(out)
-        timings["learned policies"] = time.perf_counter() - start
-    write_readme(out, timings)
+        learned(out, ray=ray)
+        done("learned policies", start)
+    try:
+        write_readme(out, timings)
+    except FileNotFoundError as err:
+        if set(steps) == set(STEPS):
+            raise
+        raise ValueError(f"--steps {' '.join(steps)}: the README needs the other steps' files "
+                         f"too, and {err.filename!r} is missing; run every step once") from None
     total = sum(timings.values())
     print(f"rebuilt {out} in {total:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")")

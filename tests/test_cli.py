@@ -225,3 +225,16 @@ def test_csv_provenance_is_the_exact_command(tmp_path, capsys):
     first = out.read_text().splitlines()[0]
     assert first.startswith(f"# sacrifice analytic --points 3 --out {out}; commit ")
     assert len(read_csv(out)) == 3
+
+
+def test_reproduce_rebuilds_only_the_steps_asked_for(tmp_path):
+    out = tmp_path / "res"
+    # a folder no full rebuild has made: the README cannot be written, and the error says so
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--quick", "--steps", "fig4", "--out-dir", str(out)])
+    assert exc.value.code == 2
+    assert (out / "fig4a.png").exists() and not (out / "fig5_sim.csv").exists()
+    timings = json.loads((out / "timings.json").read_text())
+    assert list(timings) == ["Fig. 4"]  # kept as soon as the step was done
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--steps", "nothing", "--out-dir", str(out)])

@@ -218,7 +218,7 @@ def test_when_compare_cannot_write_its_rows_are_printed(tmp_path, capsys, monkey
 def test_a_write_that_fails_inside_a_long_job_is_one_line(tmp_path, capsys, monkeypatch):
     import experiments.reproduce as reproduce
 
-    def full_disk(out, quick=False):
+    def full_disk(out, **options):
         raise OSError(28, "No space left on device", str(out / "fig4a.png"))
 
     monkeypatch.setattr(reproduce, "reproduce", full_disk)

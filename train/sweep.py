@@ -19,11 +19,16 @@ are ``mappo_meanfield_general_seed<s>``. Evaluating the trained policies is part
 from __future__ import annotations
 
 import argparse
+import shlex
 import shutil
 import time
 from pathlib import Path
 
+import torch
+
 from sacrifice_env.outputs import write_atomic
+from sacrifice_env.points import report
+from sacrifice_env.points import run as run_points
 
 from .mappo import parse_args, train
 
@@ -136,6 +141,32 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
     return target
 
 
+def sweep_point(algo: str, preset: str, r_int, seed: int, policies: str, work: str,
+                extra: tuple[str, ...] = ()) -> dict:
+    """One point of the sweep on one thread, here or in a Ray worker: trains it (or finds
+    it done) and returns its files, so that the caller can keep them where it runs."""
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    Path(policies).mkdir(parents=True, exist_ok=True)
+    target = train_point(algo, preset, r_int, seed, Path(policies), Path(work), list(extra))
+    log = target.with_name(target.name.removesuffix(".pt") + ".log.csv")
+    return {"name": str(target.relative_to(policies)), "policy": target.read_bytes(),
+            "log": log.read_text(), "seconds": time.perf_counter() - start}
+
+
+def _keep(policies: Path, files: dict) -> Path:
+    """Write a point's files under ``policies`` unless they are there already (a Ray
+    worker on another machine trained them): the log first, the policy last."""
+    target = policies / files["name"]
+    if not target.exists() or target.read_bytes() != files["policy"]:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(target.with_name(target.name.removesuffix(".pt") + ".log.csv"), files["log"])
+        tmp = target.with_name(f".{target.name}.tmp")
+        tmp.write_bytes(files["policy"])
+        tmp.replace(target)
+    return target
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.sweep", description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", choices=sorted(R_INT) + sorted(SPATIAL), action="append",
@@ -149,6 +180,13 @@ def main(argv=None) -> int:
                         help="only the generalists (one MAPPO policy for every r_int)")
     parser.add_argument("--policies", default="results/policies", help="where policies go")
     parser.add_argument("--work", default="runs/sweep", help="checkpoints of the runs")
+    parser.add_argument("--train-args", default="", metavar="FLAGS",
+                        help="train.mappo flags added to every run's settings, e.g. "
+                             "\"--total-iters 5\" for a quick look (they override the recipe)")
+    parser.add_argument("--ray", metavar="ADDRESS", default=None,
+                        help="run the points as Ray tasks, one CPU each: auto (the cluster "
+                             "this machine is in), local (a new Ray on this machine) or a "
+                             "cluster's address; default: one after the other here")
     args = parser.parse_args(argv)
     policies, work = Path(args.policies), Path(args.work)
     policies.mkdir(parents=True, exist_ok=True)
@@ -166,10 +204,17 @@ def main(argv=None) -> int:
         points = [pt for pt in points if pt[2] == GENERAL]
     if args.r_int is not None and not points:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
-    for i, (algo, preset, r_int, seed) in enumerate(points, 1):
-        start = time.perf_counter()
-        path = train_point(algo, preset, r_int, seed, policies, work)
-        print(f"[{i}/{len(points)}] {path} ({time.perf_counter() - start:.0f} s)", flush=True)
+    # absolute paths: a Ray worker need not start in this folder
+    extra = tuple(shlex.split(args.train_args))
+    todo = [(a, p, r, s, str(policies.resolve()), str(work.resolve()), extra)
+            for a, p, r, s in points]
+    outcomes = run_points(sweep_point, todo, ray=args.ray, desc="training runs")
+    for i, outcome in enumerate(outcomes, 1):
+        if outcome.ok:
+            path = _keep(policies, outcome.value)
+            print(f"[{i}/{len(points)}] {path} ({outcome.value['seconds']:.0f} s)", flush=True)
+    if report(outcomes, "training run"):
+        return 1
     return 0
 
 
