@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from baselines import IndividualSwitching
-from sacrifice_env import AgentState, Simulator, hardware, make_config
+from experiments import hardware
+from sacrifice_env import AgentState, Simulator, make_config
 from sacrifice_env.outputs import read_csv
 
 
