@@ -246,14 +246,14 @@ def cmd_compare(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import STEPS, reproduce
+    from .reproduce import STEPS, StepsError, reproduce
 
     try:
         reproduce(Path(args.out_dir), quick=args.quick, steps=args.steps or STEPS, ray=args.ray)
     except RuntimeError as err:
         print(f"sacrifice reproduce: {err}", file=sys.stderr)
         return 1
-    except ValueError as err:
+    except StepsError as err:
         args.parser.error(str(err))
     return 0
 

@@ -197,9 +197,10 @@ def _row(base: dict, strategy: str, analytic_value: float, per_seed: list, seeds
             "sim_to_optimum": pooled.mean / base["optimum"]}
 
 
-def learned(out: Path, policies: Path | None = None, ray: str | None = None) -> dict[str, list[dict]]:
+def learned(out: Path, policies: Path | None = None, ray: str | None = None,
+            workers: int | None = None) -> dict[str, list[dict]]:
     """Evaluate every preset's grid; write the CSVs and the figure. Returns rows by preset.
-    The points run in local processes, one per core, or with ``ray`` (an address, see
+    The points run in local processes, one per core (or ``workers``), or with ``ray`` (an address, see
     :func:`sacrifice_env.points.run`) as Ray tasks: the same rows either way. On a Ray
     cluster, ``out`` must be on a file system that every node sees (the policies are read
     from it and the feedback search's cache is written to it)."""
@@ -211,13 +212,13 @@ def learned(out: Path, policies: Path | None = None, ray: str | None = None) -> 
     cache = str((out / "feedback_search.csv").resolve())
     points = [(p, r, str(policies.resolve()), cache) for p in PRESETS for r in grid[p]]
     start = time.perf_counter()
-    outcomes = run_points(_point, points, ray=ray, workers=os.cpu_count() or 1,
+    outcomes = run_points(_point, points, ray=ray, workers=workers or os.cpu_count() or 1,
                           desc="learned-policy points")
     if report(outcomes, "evaluation point"):
         raise RuntimeError("learned-policy evaluation: some points failed (above)")
     results = [o.value for o in outcomes]
     by_preset: dict[str, list[dict]] = {p: [] for p in PRESETS}
-    for (p, _), rows in zip(points, results):
+    for (p, *_), rows in zip(points, results):
         by_preset[p] += rows
     for p, rows in by_preset.items():
         cfg = make_config(p)

@@ -475,6 +475,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
 STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned")
 
 
+class StepsError(ValueError):
+    """``--steps`` asked for something this folder cannot give."""
+
+
 def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
               ray: str | None = None) -> None:
     """Rebuild ``out``: every step by default, or only ``steps`` (the others' files and
@@ -485,7 +489,7 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
 
     unknown = sorted(set(steps) - set(STEPS))
     if unknown:
-        raise ValueError(f"unknown reproduce step(s) {unknown}; valid steps: {list(STEPS)}")
+        raise StepsError(f"unknown reproduce step(s) {unknown}; valid steps: {list(STEPS)}")
     out.mkdir(parents=True, exist_ok=True)
     saved = out / "timings.json"
     timings = json.loads(saved.read_text()) if saved.exists() and set(steps) != set(STEPS) else {}
@@ -534,7 +538,7 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
     except FileNotFoundError as err:
         if set(steps) == set(STEPS):
             raise
-        raise ValueError(f"--steps {' '.join(steps)}: the README needs the other steps' files "
+        raise StepsError(f"--steps {' '.join(steps)}: the README needs the other steps' files "
                          f"too, and {err.filename!r} is missing; run every step once") from None
     total = sum(timings.values())
     print(f"rebuilt {out} in {total:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")")

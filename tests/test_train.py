@@ -234,6 +234,14 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     # 2 s, so 2.5 s training episodes of 2 swarms are 4 frames
     assert "2 mappo meanfield | 1 x 4" in text
     assert "1 mappo meanfield generalist | 1 x 4" in text
+    # the whole step, here in this process: the CSV it writes holds the rows of _point
+    monkeypatch.setattr(learned, "_grid", lambda: {"meanfield": (0.3,)})
+    monkeypatch.setattr(learned, "PRESETS", ("meanfield",))
+    (tmp_path / "learned_meanfield.csv").unlink()
+    by_preset = learned.learned(tmp_path, policies=tmp_path / "policies", workers=1)
+    assert [r["strategy"] for r in by_preset["meanfield"]] == [r["strategy"] for r in rows]
+    written = learned.read(tmp_path, "meanfield")
+    assert float(written[(0.3, "mappo")]["sim_steady_mean"]) == pytest.approx(mappo["sim_steady_mean"])
 
 
 def test_a_policy_trained_with_a_decision_interval_acts_only_on_its_grid():
