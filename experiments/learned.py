@@ -371,7 +371,9 @@ def _seed_text(policies: Path, preset: str) -> str:
     for algo in ALGOS:
         seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")}
         if seeds:
-            parts.append(f"{algo.upper()} pools {len(seeds)} training seeds, {len(seeds) * EVAL_RUNS} runs")
+            many = "s" if len(seeds) > 1 else ""
+            parts.append(f"{algo.upper()} pools {len(seeds)} training seed{many}, "
+                         f"{len(seeds) * EVAL_RUNS} runs")
     seeds = list(Path(policies).glob(GENERALIST_GLOB))
     if seeds:
         parts.append(f"the generalist pools {len(seeds)}, {len(seeds) * EVAL_RUNS} runs")
