@@ -69,10 +69,10 @@ def load_into(module, saved: dict, path: str | Path, what: str) -> None:
     """Load the saved state dict ``saved`` into ``module`` after :func:`check_fits`. Its
     tensors are loaded; the module's own metadata entries (if its tensordict version has
     any) complete it, whichever version wrote the file."""
-    check_fits(saved, module.state_dict(), path, what)
     own = module.state_dict()
-    module.load_state_dict({**{k: v for k, v in own.items() if k not in tensors(own)},
-                            **tensors(saved)})
+    check_fits(saved, own, path, what)
+    metadata = {k: v for k, v in own.items() if not isinstance(v, torch.Tensor)}
+    module.load_state_dict({**metadata, **tensors(saved)})
 
 
 def check_fits(saved: dict, expected: dict, path: str | Path, what: str) -> None:
