@@ -23,7 +23,7 @@ Action space
 its action is ignored. With ``dict_observations=True`` each observation carries the action
 mask, where PettingZoo's own masked envs put it: ``obs[agent]["action_mask"]``, int8,
 ``[1, 0]`` while the robot is in PL_dagger and ``[1, 1]`` otherwise (read by PettingZoo's
-tests, TorchRL's ``PettingZooWrapper(use_mask=True)``, Tianshou and RLlib's masking).
+tests and TorchRL's ``PettingZooWrapper(use_mask=True)``).
 
 Observation space
 -----------------
@@ -320,8 +320,7 @@ class SacrificeParallelEnv(ParallelEnv):
         rows = self._obs.copy()
         if not self.dict_observations:
             return dict(zip(self.possible_agents, rows))
-        masks = np.where(np.array(self._code)[:, None] == _PL_DAGGER_CODE, _MASK_PL_DAGGER,
-                         _MASK_FREE)
+        masks = self.sim.action_mask(self._state)[0].numpy(force=True)  # a fresh int8 array
         return {a: {"observation": row, "action_mask": mask}
                 for a, row, mask in zip(self.possible_agents, rows, masks)}
 
@@ -352,13 +351,6 @@ class SacrificeParallelEnv(ParallelEnv):
         )
 
 
-_MASK_FREE = np.array([1, 1], dtype=np.int8)
-_MASK_PL_DAGGER = np.array([1, 0], dtype=np.int8)
-_MASK_FREE.flags.writeable = False
-_MASK_PL_DAGGER.flags.writeable = False
-
-
-_PL_DAGGER_CODE = int(AgentState.PL_dagger)
 _PLAIN_INTS = frozenset({int, np.int64, np.int32, np.int16, np.int8, np.uint8})
 
 
