@@ -102,33 +102,48 @@ COUNTS = (0.0, 0.5, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256,
 @dataclass(frozen=True)
 class SearchResult:
     policy: FeedbackSwitching
-    steady: float  # steady-state <Pi/N> of the best set in the confirming runs
+    score: float  # the search's metric of the best set in its confirming runs
     candidates: int  # parameter sets tried
+    metric: str = "steady"  # "steady" (last half of the episode) or "episode" (all of it)
+
+
+METRICS = ("steady", "episode")
 
 
 def search(cfg: SwarmConfig, runs: int = 4, top: int = 12, confirm_runs: int = 32,
-           seed: int = 1000, chunk: int = 2048) -> SearchResult:
-    """The best (switch_rate, dr_below, pl_below) on ``cfg`` by steady-state productivity.
+           seed: int = 1000, chunk: int = 2048, metric: str = "steady",
+           switch_rates: tuple[float, ...] | None = None,
+           counts: tuple[float, ...] | None = None) -> SearchResult:
+    """The best (switch_rate, dr_below, pl_below) on ``cfg`` by ``metric``: the
+    steady-state productivity (the last half of the episode, as the well-mixed tables) or
+    the whole episode's (as section 6's).
 
-    Every set of the grid ``SWITCH_RATES x COUNTS x COUNTS`` runs ``runs`` swarms (one
+    Every set of the grid ``switch_rates x counts x counts`` (thresholds as counts in the
+    window; by default ``SWITCH_RATES`` and ``COUNTS``) runs ``runs`` swarms (one
     batch of many sets at a time, seed ``seed``); the ``top`` best are run again on
     ``confirm_runs`` swarms with seed ``seed + 1``, and the best of those is returned. The
     seeds are the search's own, so an evaluation with another seed is an independent
     measurement of the chosen rule."""
     from sacrifice_env.evaluate import evaluate
 
+    if metric not in METRICS:
+        raise ValueError(f"metric={metric!r} unknown: must be one of {METRICS}")
+    rates = SWITCH_RATES if switch_rates is None else switch_rates
+    counts = COUNTS if counts is None else counts
     window = cfg.window_steps * cfg.dt
-    sets = [(r, d / window, p / window)
-            for r, d, p in itertools.product(SWITCH_RATES, COUNTS, COUNTS)]
+    sets = [(r, d / window, p / window) for r, d, p in itertools.product(rates, counts, counts)]
+    if not sets:
+        raise ValueError("switch_rates and counts must not be empty")
     per_set = max(1, chunk // runs)
     scores = []
     for start in range(0, len(sets), per_set):
         part = sets[start:start + per_set]
-        steady = evaluate(_Grid(part, runs), cfg, len(part) * runs, seed=seed).steady
-        scores += [float(v) for v in torch.as_tensor(steady).view(len(part), runs).mean(dim=1)]
+        value = getattr(evaluate(_Grid(part, runs), cfg, len(part) * runs, seed=seed), metric)
+        scores += [float(v) for v in torch.as_tensor(value).view(len(part), runs).mean(dim=1)]
     order = sorted(range(len(sets)), key=lambda i: -scores[i])[:top]
     best = [sets[i] for i in order]
-    steady = evaluate(_Grid(best, confirm_runs), cfg, len(best) * confirm_runs, seed=seed + 1).steady
-    means = torch.as_tensor(steady).view(len(best), confirm_runs).mean(dim=1)
+    value = getattr(evaluate(_Grid(best, confirm_runs), cfg, len(best) * confirm_runs,
+                             seed=seed + 1), metric)
+    means = torch.as_tensor(value).view(len(best), confirm_runs).mean(dim=1)
     k = int(means.argmax())
-    return SearchResult(FeedbackSwitching(*best[k]), float(means[k]), len(sets))
+    return SearchResult(FeedbackSwitching(*best[k]), float(means[k]), len(sets), metric)

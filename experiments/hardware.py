@@ -69,7 +69,7 @@ def _row(experiment: str, strategy: str, res, alpha: float | None = None) -> dic
         "alpha": "" if alpha is None else alpha, "runs": res.runs,
         "mean": s.mean, "std": s.std, "ci95": s.ci95,
         "min": float(np.min(res.episode)), "max": float(np.max(res.episode)),
-        "paper": PAPER.get((experiment, strategy), ""),
+        "paper": PAPER.get((experiment, strategy), ""), "parameters": "",
     }
 
 
@@ -101,14 +101,31 @@ def central_robot(cfg: SwarmConfig, runs: int, seed: int) -> torch.Tensor:
     return degree.argmax(dim=1)
 
 
-def walkers_experiment(runs: int = RUNS, seed: int = SEED) -> list[dict]:
-    """Section 6.2: the ten walkers over ``runs`` placements, every strategy."""
+# the feedback rule's grid in a quick run (sacrifice reproduce --quick, the tests): 18 sets
+QUICK_SEARCH = dict(runs=1, top=2, confirm_runs=2, switch_rates=(0.1, 1.0),
+                    counts=(0.0, 4.0, math.inf))
+
+
+def walkers_experiment(runs: int = RUNS, seed: int = SEED, cache: str | None = None,
+                       quick_search: bool = False) -> list[dict]:
+    """Section 6.2: the ten walkers over ``runs`` placements, every strategy, and this
+    project's feedback rule (beyond the paper), its parameters searched on whole episodes
+    with the search's own seeds and kept in ``cache`` (``experiments.learned``); a quick
+    search (a small grid, not cached) instead with ``quick_search``."""
     from baselines import FixedModes, IndividualSwitching
 
+    from .learned import feedback_policy
+
     cfg = make_config("cylinder10")
+    found = (feedback_policy(cfg, None, **QUICK_SEARCH) if quick_search
+             else feedback_policy(cfg, cache))
+    p = found.policy
     rows = [
         _row("walkers", "fixed", evaluate(FixedModes(0), cfg, runs, seed)),
         _row("walkers", "individual", evaluate(IndividualSwitching(), cfg, runs, seed)),
+        {**_row("walkers", "feedback", evaluate(p, cfg, runs, seed)),
+         "parameters": f"switch_rate={p.switch_rate:g} dr_below={p.dr_below:.6g} "
+                       f"pl_below={p.pl_below:.6g}"},
     ]
     central = central_robot(cfg, runs, seed)
     start = torch.zeros((runs, cfg.N), dtype=torch.bool)
@@ -140,6 +157,7 @@ def learned_rows(runs: int = RUNS, seed: int = SEED, policies: Path = Path("resu
             "experiment": "walkers", "strategy": f"{algo.upper()} (learned, {len(paths)} seeds)",
             "alpha": "", "runs": len(pooled), "mean": s.mean, "std": s.std, "ci95": s.ci95,
             "min": float(pooled.min()), "max": float(pooled.max()), "paper": "",
+            "parameters": "",
         })
     return rows
 
@@ -226,10 +244,25 @@ def readme_section(out: Path) -> list[str]:
     lines.append(
         "| Ten walkers, collaborative, other alphas (not the paper's; for sensitivity) | - | "
         + "; ".join(f"alpha {float(r['alpha']):g}: {fmt(r)}" for r in others) + " | - |")
+    from .learned import SEARCH_SEED
+
+    feedback = next((r for r in rows if r["experiment"] == "walkers"
+                     and r["strategy"] == "feedback"), None)
+    if feedback is not None:
+        lines.append(
+            f"| Ten walkers, the feedback rule (this project's, beyond the paper; parameters "
+            f"searched on whole episodes, seeds {SEARCH_SEED}-{SEARCH_SEED + 1}: "
+            f"{feedback['parameters']}) | - | "
+            f"{fmt(feedback)}: {float(feedback['mean']) / float(w_col['mean']):.3f} of the "
+            f"adaptive rule | - |")
     learned = [r for r in rows if "learned" in r["strategy"]]
     for r in learned:
-        lines.append(f"| {r['strategy']} on cylinder10, against the adaptive rule | - | {fmt(r)} vs "
-                     f"{fmt(w_col)}: ratio {float(r['mean']) / float(w_col['mean']):.3f} | - |")
+        versus = f"{fmt(r)} vs {fmt(w_col)}: ratio {float(r['mean']) / float(w_col['mean']):.3f}"
+        if feedback is not None:
+            versus += (f"; vs the feedback rule {fmt(feedback)}: ratio "
+                       f"{float(r['mean']) / float(feedback['mean']):.3f}")
+        lines.append(f"| {r['strategy']} on cylinder10, against the adaptive rule"
+                     f"{' and the feedback rule' if feedback is not None else ''} | - | {versus} | - |")
     logs = sorted((out / "policies" / "cylinder10").glob("*.log.csv"))
     if logs:
         seconds = [sum(float(r["seconds"]) for r in read_csv(f)) for f in logs]
@@ -434,12 +467,16 @@ def figures(out: Path) -> dict[str, float]:
     return {"formation": {t: e.productivity for t, e in eps}, "walkers_run0": ep.productivity}
 
 
-def run(out: Path, runs: int = RUNS, seed: int = SEED, recorded: int = 10) -> list[dict]:
+def run(out: Path, runs: int = RUNS, seed: int = SEED, recorded: int = 10,
+        quick_search: bool = False) -> list[dict]:
     """Both experiments and their figures, written to ``out``; returns the table rows.
     ``recorded`` runs of the communication break are recorded step by step for its
-    hysteresis (:func:`break_hysteresis`)."""
+    hysteresis (:func:`break_hysteresis`). The feedback rule's parameters come from
+    ``out/feedback_search.csv`` (searched and added there if absent), or from a quick
+    search with ``quick_search``."""
     t0 = time.perf_counter()
-    rows = formation_experiment(runs, seed) + walkers_experiment(runs, seed)
+    rows = formation_experiment(runs, seed) + walkers_experiment(
+        runs, seed, str(out / "feedback_search.csv"), quick_search)
     seconds = time.perf_counter() - t0
     rows += learned_rows(runs, seed, out / "policies")
     prov = (f"sacrifice hardware --runs {runs} --seed {seed}; presets formation3, cylinder10; "

@@ -117,26 +117,36 @@ def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> 
     return [{**_row(base, name, float("nan"), per_seed, seeds), "parameters": parameters}]
 
 
-# the feedback rule's search per preset (runs per set, best sets rerun, their runs): a
-# paper_abm episode is 10,000 steps and its runs vary little, so it runs fewer
-FEEDBACK_SEARCH = {"meanfield": (4, 12, 32), "paper_abm": (2, 12, 16)}
+# the feedback rule's search per preset (baselines.feedback.search's arguments): a paper_abm
+# episode is 10,000 steps and its runs vary little, so it runs fewer; section 6 scores whole
+# episodes from the all-DR start, so cylinder10's rule is searched on that measure
+FEEDBACK_SEARCH = {"meanfield": dict(runs=4, top=12, confirm_runs=32),
+                   "paper_abm": dict(runs=2, top=12, confirm_runs=16),
+                   "cylinder10": dict(runs=2, top=12, confirm_runs=16, metric="episode")}
 
 
-def feedback_policy(cfg, cache: str | None):
+def _search_key(cfg) -> tuple[str, str]:
+    """A search's row in the cache: (preset, r_int), r_int empty where the robots meet by
+    line of sight and r_int plays no part."""
+    return cfg.preset, "" if cfg.interactions == "spatial" else f"{cfg.r_int:g}"
+
+
+def feedback_policy(cfg, cache: str | None, **options):
     """The feedback rule of :func:`baselines.feedback.search` on ``cfg``, read from the
-    ``cache`` CSV when it holds this (preset, r_int), else searched (seed ``SEARCH_SEED``)
-    and added to it. Deleting the file makes ``sacrifice reproduce`` search again."""
+    ``cache`` CSV when it holds this (preset, r_int), else searched (seed ``SEARCH_SEED``,
+    ``FEEDBACK_SEARCH``'s arguments updated with ``options``) and added to it. Deleting the
+    file makes ``sacrifice reproduce`` search again."""
     from baselines.feedback import FeedbackSwitching, search
 
-    key = (cfg.preset, f"{cfg.r_int:g}")
+    key = _search_key(cfg)
     if cache is not None and Path(cache).exists():
         for row in read_csv(cache):
             if (row["preset"], row["r_int"]) == key:
                 return search_result(FeedbackSwitching(float(row["switch_rate"]),
                                                        float(row["dr_below"]),
                                                        float(row["pl_below"])))
-    runs, top, confirm = FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"])
-    found = search(cfg, runs=runs, top=top, confirm_runs=confirm, seed=SEARCH_SEED)
+    options = {**FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"]), **options}
+    found = search(cfg, seed=SEARCH_SEED, **options)
     if cache is not None:
         _add_to_cache(Path(cache), key, found)
     return found
@@ -156,13 +166,17 @@ def _add_to_cache(path: Path, key, found) -> None:
         fcntl.flock(lock, fcntl.LOCK_EX)
         rows = [r for r in (read_csv(path) if path.exists() else [])
                 if (r["preset"], r["r_int"]) != key]
+        for r in rows:  # rows written before the search had a choice of metric
+            r.setdefault("search_score", r.pop("search_steady", ""))
+            r.setdefault("metric", "steady")
         p = found.policy
         rows.append({"preset": key[0], "r_int": key[1], "switch_rate": repr(p.switch_rate),
                      "dr_below": repr(p.dr_below), "pl_below": repr(p.pl_below),
-                     "search_steady": f"{found.steady:.5f}", "candidates": found.candidates})
-        rows.sort(key=lambda r: (r["preset"], float(r["r_int"])))
+                     "search_score": f"{found.score:.5f}", "candidates": found.candidates,
+                     "metric": found.metric})
+        rows.sort(key=lambda r: (r["preset"], float(r["r_int"]) if r["r_int"] else 0.0))
         prov = (f"baselines.feedback.search per (preset, r_int), seed {SEARCH_SEED} "
-                f"(runs, best, their runs per preset: {FEEDBACK_SEARCH}); read back by "
+                f"(its arguments per preset: {FEEDBACK_SEARCH}); read back by "
                 f"sacrifice reproduce, delete to search again; commit {commit()}")
         write_atomic(path, csv_text(rows, prov))
     path.with_suffix(".lock").unlink(missing_ok=True)
@@ -435,9 +449,9 @@ def readme_section(out: Path) -> list[str]:
         lines.append("")
         lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))
         lines.append("")
-        runs, top, confirm = FEEDBACK_SEARCH[preset]
+        search = FEEDBACK_SEARCH[preset]
         lines.append(FEEDBACK_NOTE.format(
-            runs=runs, top=top, confirm=confirm, params="; ".join(f"{r:g}: {table[(r, 'feedback')]['parameters']}"
+            runs=search["runs"], top=search["top"], confirm=search["confirm_runs"], params="; ".join(f"{r:g}: {table[(r, 'feedback')]['parameters']}"
                              for r in sorted({r for r, _ in table}) if (r, "feedback") in table),
             fixed=", ".join(f"{r:g}: {table[(r, 'best_fixed_sim')]['parameters'].split('=')[1]}"
                             for r in sorted({r for r, _ in table})
@@ -465,7 +479,7 @@ def readme_section(out: Path) -> list[str]:
         lines += ["Training cost, from the logs in `policies/` (collection + update; the periodic "
                   "evaluations excluded), each run on one thread, two or three processes (runs "
                   "or the feedback search) at a time on the 2-core machine. Frames are the "
-                  "swarm's decisions: every step, or every 2 s for the recipe of issue #11:", "",
+                  "swarm's decisions, one every tau_p / 50 (2 s on meanfield, 0.2 s on paper_abm):", "",
                   "| runs | iterations x frames | wall time per run, median (min-max) | "
                   "collection frames/s | update frames/s (x 4 epochs) |", "|---|---|---|---|---|"]
         for name, c in costs.items():

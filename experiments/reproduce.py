@@ -523,7 +523,7 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
 
         start = time.perf_counter()
         if quick:
-            hardware(out, runs=4, recorded=2)
+            hardware(out, runs=4, recorded=2, quick_search=True)
         else:
             hardware(out)
         done("section 6 (cylinder)" if not quick else "section 6 (quick)", start)

@@ -474,3 +474,8 @@ def test_feedback_search_without_interactions_picks_fast_unconditional_switching
     assert found.policy.switch_rate == max(SWITCH_RATES)
     assert found.policy.dr_below > 0 and found.policy.pl_below > 0
     assert found.candidates == len(SWITCH_RATES) * 19 ** 2
+    # scored on whole episodes (section 6's measure) the same rule wins
+    whole = search(cfg, runs=2, top=4, confirm_runs=8, metric="episode")
+    assert whole.metric == "episode" and whole.policy.switch_rate == max(SWITCH_RATES)
+    with pytest.raises(ValueError, match="metric='last' unknown"):
+        search(cfg, metric="last")

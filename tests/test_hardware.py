@@ -39,7 +39,7 @@ def test_recorded_episode_matches_its_own_productivity_and_events():
 
 @pytest.mark.slow
 def test_hardware_command_writes_its_tables_figures_and_readme_section(tmp_path):
-    hardware.run(tmp_path, runs=2, seed=0, recorded=2)
+    hardware.run(tmp_path, runs=2, seed=0, recorded=2, quick_search=True)
     for name in ("hardware.csv", "hardware_runs.csv", "hardware_break.csv",
                  "fig6_formation_modes.png", "fig7_walkers.png"):
         assert (tmp_path / name).stat().st_size > 0, name

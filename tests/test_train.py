@@ -337,3 +337,25 @@ def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
     assert all(torch.equal(saved["actor"][k], short[k]) for k in short)
     with pytest.raises(SystemExit):
         parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations
+
+
+def test_the_feedback_cache_keeps_older_rows_and_keys_the_spatial_preset_without_r_int(tmp_path):
+    from baselines.feedback import FeedbackSwitching, SearchResult
+    from experiments import learned
+    from sacrifice_env.outputs import csv_text, read_csv, write_atomic
+
+    cache = tmp_path / "feedback_search.csv"
+    # a row as the cache held it before the search had a metric
+    write_atomic(cache, csv_text([{"preset": "meanfield", "r_int": "0.3", "switch_rate": "1.0",
+                                   "dr_below": "0.16", "pl_below": "0.96",
+                                   "search_steady": "0.20259", "candidates": 2527}], "old"))
+    cfg = make_config("cylinder10")
+    found = SearchResult(FeedbackSwitching(0.3, 0.05, 0.1), 0.47, 18, "episode")
+    learned._add_to_cache(cache, learned._search_key(cfg), found)
+    rows = read_csv(cache)
+    assert [(r["preset"], r["r_int"], r["metric"]) for r in rows] == [
+        ("cylinder10", "", "episode"), ("meanfield", "0.3", "steady")]
+    assert rows[1]["search_score"] == "0.20259" and "search_steady" not in rows[1]
+    # read back without searching again
+    policy = learned.feedback_policy(cfg, str(cache)).policy
+    assert (policy.switch_rate, policy.dr_below, policy.pl_below) == (0.3, 0.05, 0.1)
