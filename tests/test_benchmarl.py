@@ -15,6 +15,7 @@ from benchmarl.models.mlp import MlpConfig  # noqa: E402
 
 from sacrifice_env import make_config  # noqa: E402
 from sacrifice_env.benchmarl import SacrificeTask, register  # noqa: E402
+from train.sweep import RECIPE, SPATIAL  # noqa: E402
 
 
 def _tiny(tmp_path, frames: int) -> ExperimentConfig:
@@ -52,6 +53,10 @@ def test_shipped_task_configs_are_the_sweeps_settings(task):
     assert set(loaded.observation_spec(env)["agents"].keys()) == {"observation"}
     assert set(loaded.action_mask_spec(env)["agents"].keys()) == {"action_mask"}
     assert list(loaded.state_spec(env).keys()) == ["state"]
+    # the episode length and decision interval train.sweep trains this preset with
+    flags = (RECIPE | SPATIAL)[task.name.lower()]
+    flag = lambda name, default: float(flags[flags.index(name) + 1]) if name in flags else default  # noqa: E731
+    assert (cfg.T, decision_every) == (flag("--train-T", cfg.T), flag("--decision-every", 0.0))
 
 
 @pytest.mark.parametrize("algorithm", [MappoConfig, IppoConfig], ids=["mappo", "ippo"])

@@ -41,69 +41,49 @@ R_INT = {
 SEEDS = (0, 1, 2)
 ALGOS = ("mappo", "ippo")
 
-# Training settings per (algorithm, preset), train.mappo's flags. meanfield MAPPO (issue
-# #11): whole 1000 s episodes from the paper's start, decisions every 2 s (500 an episode,
-# tau_p = 50 of them), a discount whose horizon is 200 decisions, and an untrained actor
-# that switches with probability 0.08 a decision (0.04/s, as the per-step prior did before);
-# 32 swarms make 16,000 frames an iteration. Evaluated on full episodes every 5 iterations.
+# Training settings per preset, train.mappo's flags (issue #11). Every preset shares one
+# recipe, in units of tau_p: whole episodes from the paper's start, a decision
+# every tau_p / 50 (2 s on meanfield, 0.2 s on paper_abm), a discount whose horizon is 200
+# decisions, GAE at lambda = 0.99 (a lost DR's switch pays off only after tau_p = 50
+# decisions, which lambda = 0.95 credits mostly through the critic), and an untrained actor
+# that switches with probability 0.08 a decision. 16,000 frames an iteration (32 meanfield
+# swarms x 500 decisions, 16 paper_abm swarms x 1,000), 30 iterations, evaluated on full
+# episodes every 5, and the actor of the best evaluation kept.
 RECIPE = {
-    "meanfield": ["--train-T", "1000", "--num-envs", "32", "--total-iters", "25",
-                  "--decision-every", "2", "--gamma", "0.995", "--lmbda", "0.95",
-                  "--switch-prior", "0.08"],
+    "meanfield": ["--train-T", "1000", "--num-envs", "32", "--decision-every", "2"],
+    "paper_abm": ["--train-T", "200", "--num-envs", "16", "--decision-every", "0.2"],
 }
+SHARED = ["--total-iters", "30", "--gamma", "0.995", "--lmbda", "0.99", "--switch-prior", "0.08",
+          "--select", "best"]
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
-RETRAINED = {("mappo", "meanfield"), ("ippo", "meanfield")}
-# Per r_int on top of RECIPE. At and below the crossover (r_int <= 1) a lost DR's switch
-# pays off only after tau_p (50 decisions), which GAE at lambda = 0.95 credits mostly through
-# the critic; there, one or two seeds of three settled on a bad mix of a PL pool and
-# individual switching (0.02-0.47 of the optimum). With lambda = 0.99, 30 iterations and the
-# actor of the best periodic evaluation, all 15 runs learned (issue #11's note has the
-# independent evaluation). The same settings are used at every point and for IPPO, so that
-# the table has one recipe.
-POINT_RECIPE = {
-    ("meanfield", r): ["--lmbda", "0.99", "--total-iters", "30", "--select", "best"]
-    for r in R_INT["meanfield"]
-}
 
 # One policy for every r_int (issue #11): meanfield MAPPO whose training swarms each draw
 # their r_int log-uniformly from the grid's whole span at every reset, so that, like the
 # paper's adaptive rule, it must read the regime from what it observes. Its periodic
 # evaluation is at r_int = 1; `sacrifice reproduce` evaluates it at every point of both
-# presets. Twice the iterations of a point, within the 30 minutes the issue allows.
+# presets. Twice the iterations of a point, within the 30 minutes the issue allows, and
+# the last actor kept (the best at r_int = 1 alone need not be the best overall).
 GENERAL = "general"
 GENERALIST = {
     "meanfield": ["--train-set", "r_int_range=(0.01,100)", "--set", "r_int=1.0",
-                  "--lmbda", "0.99", "--total-iters", "60", "--eval-every", "10"],
+                  "--total-iters", "60", "--eval-every", "10", "--select", "last"],
 }
 
-# The settings of the policies committed before issue #11 (the others): short training
-# episodes (the actor never sees the time, so it transfers to the full T), a decision every
-# step, 32,000 frames (swarm-steps) an iteration, and the flags that keep train.mappo's
-# older rate scaling and critic, so that the sweep still reproduces them exactly.
-LEGACY = {
-    "meanfield": ["--train-T", "250", "--num-envs", "32", "--total-iters", "25"],
-    "paper_abm": ["--train-T", "40", "--num-envs", "16", "--total-iters", "25"],
-}
-LEGACY_COMMON = ["--eval-every", "10", "--eval-runs", "32", "--tensorboard",
-                 "--obs-scale", "log1p", "--critic-input", "concat", "--no-action-mask"]
+# The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
+# MAPPO only, its policies in results/policies/cylinder10/: the same recipe, whole 200 s
+# episodes and a decision every tau_p / 50 = 0.4 s, 32 swarms x 500 decisions an iteration.
+# Its periodic evaluation (and so --select best) is on the last half of the episode, like
+# every other; section 6 reports whole episodes.
+SPATIAL = {"cylinder10": ["--train-T", "200", "--num-envs", "32", "--decision-every", "0.4"]}
+SPATIAL_ALGOS = ("mappo",)
 
 
 def settings(algo: str, preset: str, r_int: float | None = None) -> list[str]:
     """train.mappo's flags for one (algorithm, preset, r_int) of the sweep (a later flag
     overrides an earlier one)."""
     if r_int == GENERAL:
-        return [*RECIPE[preset], *COMMON, *GENERALIST[preset]]
-    if (algo, preset) in RETRAINED:
-        return [*RECIPE[preset], *COMMON, *POINT_RECIPE.get((preset, r_int), [])]
-    table = SPATIAL if preset in SPATIAL else LEGACY
-    return [*table[preset], *LEGACY_COMMON]
-
-
-# The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
-# MAPPO only, its policies in results/policies/cylinder10/. 100 s training episodes are
-# 1,000 steps, five times tau_p = 20 s; 32 of them make the same 32,000 frames.
-SPATIAL = {"cylinder10": ["--train-T", "100", "--num-envs", "32", "--total-iters", "25"]}
-SPATIAL_ALGOS = ("mappo",)
+        return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
+    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
 
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int) -> str:

@@ -18,11 +18,12 @@ TorchRL env (:class:`sacrifice_env.torchrl_env.SacrificeEnv`, vectorised, one gr
     experiment.run()
 
 The tasks are the training settings of ``train.sweep`` (a config of the env, the episode
-length of training and, for ``meanfield``, a decision every 2 s):
+length of training and the decision interval, tau_p / 50):
 
 - ``meanfield``: the Fig. 4 parameters at r_int = 1, T = 1000 s, decisions every 2 s;
-- ``paper_abm``: the paper's agent-based simulation at r_int = 10, T = 40 s;
-- ``cylinder10``: the ten walkers of section 6.2, T = 100 s.
+- ``paper_abm``: the paper's agent-based simulation at r_int = 10, T = 200 s, decisions
+  every 0.2 s;
+- ``cylinder10``: the ten walkers of section 6.2, T = 200 s, decisions every 0.4 s.
 
 Every field of a task's YAML but ``decision_every`` is a config field of
 :func:`sacrifice_env.make_config` (``preset`` included), so any other setting is a new YAML
