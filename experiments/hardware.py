@@ -38,6 +38,8 @@ from sacrifice_env.core import AgentState, Simulator
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
+from .learned import SEARCH_SEED, feedback_parameters, feedback_policy
+
 ALPHA = PAPER_ALPHA["cylinder10"]
 ALPHAS = (0.01, 0.1, 1.0)
 RUNS = 30
@@ -114,8 +116,6 @@ def walkers_experiment(runs: int = RUNS, seed: int = SEED, cache: str | None = N
     search (a small grid, not cached) instead with ``quick_search``."""
     from baselines import FixedModes, IndividualSwitching
 
-    from .learned import feedback_policy
-
     cfg = make_config("cylinder10")
     found = (feedback_policy(cfg, None, **QUICK_SEARCH) if quick_search
              else feedback_policy(cfg, cache))
@@ -124,8 +124,7 @@ def walkers_experiment(runs: int = RUNS, seed: int = SEED, cache: str | None = N
         _row("walkers", "fixed", evaluate(FixedModes(0), cfg, runs, seed)),
         _row("walkers", "individual", evaluate(IndividualSwitching(), cfg, runs, seed)),
         {**_row("walkers", "feedback", evaluate(p, cfg, runs, seed)),
-         "parameters": f"switch_rate={p.switch_rate:g} dr_below={p.dr_below:.6g} "
-                       f"pl_below={p.pl_below:.6g}"},
+         "parameters": feedback_parameters(p)},
     ]
     central = central_robot(cfg, runs, seed)
     start = torch.zeros((runs, cfg.N), dtype=torch.bool)
@@ -244,8 +243,6 @@ def readme_section(out: Path) -> list[str]:
     lines.append(
         "| Ten walkers, collaborative, other alphas (not the paper's; for sensitivity) | - | "
         + "; ".join(f"alpha {float(r['alpha']):g}: {fmt(r)}" for r in others) + " | - |")
-    from .learned import SEARCH_SEED
-
     feedback = next((r for r in rows if r["experiment"] == "walkers"
                      and r["strategy"] == "feedback"), None)
     if feedback is not None:

@@ -91,9 +91,7 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
                  "adaptive": AdaptiveSwitching(alpha=ALPHA[preset], rate="all"),
                  "best_fixed_sim": FixedModes(n_best), "feedback": found.policy}
     parameters = {"best_fixed_sim": f"n_pl={n_best}",
-                  "feedback": (f"switch_rate={found.policy.switch_rate:g} "
-                               f"dr_below={found.policy.dr_below:.6g} "
-                               f"pl_below={found.policy.pl_below:.6g}")}
+                  "feedback": feedback_parameters(found.policy)}
     for name, policy in baselines.items():
         steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
         row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
@@ -150,6 +148,12 @@ def feedback_policy(cfg, cache: str | None, **options):
     if cache is not None:
         _add_to_cache(Path(cache), key, found)
     return found
+
+
+def feedback_parameters(policy) -> str:
+    """A feedback rule's three parameters as the tables print them."""
+    return (f"switch_rate={policy.switch_rate:g} dr_below={policy.dr_below:.6g} "
+            f"pl_below={policy.pl_below:.6g}")
 
 
 def search_result(policy):
