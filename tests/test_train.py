@@ -359,3 +359,36 @@ def test_the_feedback_cache_keeps_older_rows_and_keys_the_spatial_preset_without
     # read back without searching again
     policy = learned.feedback_policy(cfg, str(cache)).policy
     assert (policy.switch_rate, policy.dr_below, policy.pl_below) == (0.3, 0.05, 0.1)
+
+
+def test_per_swarm_advantage_standardisation_weighs_every_swarm_alike():
+    from train.mappo import _standardise_per_swarm
+
+    # two swarms, 3 decisions x 2 robots: the second's advantages are 100 times smaller
+    first = torch.tensor([[1.0, -1.0], [3.0, 1.0], [-2.0, 4.0]])
+    adv = torch.stack([first, first / 100]).unsqueeze(-1)
+    out = _standardise_per_swarm(adv)
+    assert out.shape == adv.shape
+    for swarm in out:
+        assert abs(float(swarm.mean())) < 1e-6 and abs(float(swarm.std()) - 1) < 1e-6
+    # within a swarm the order and the ratios of the deviations are kept, so both swarms
+    # end up with the same standardised values; the batch-wide standardisation would
+    # leave the second swarm's all but equal
+    assert torch.allclose(out[0], out[1], atol=1e-5)
+    expected = (first - first.mean()) / first.std()
+    assert torch.allclose(out[0, ..., 0], expected, atol=1e-6)
+    batch_wide = (adv - adv.mean()) / adv.std()
+    assert float(batch_wide[1].std()) < 0.05
+
+
+def test_the_advantage_normalisation_option_is_recorded_and_checked(tmp_path, capsys):
+    out = tmp_path / "swarm"
+    train(parse_args(EASY + ["--set", "T=1.0", "--total-iters", "2", "--advantage-norm",
+                             "swarm", "--out", str(out)]))
+    assert LearnedPolicy(out / "policy.pt").args.advantage_norm == "swarm"
+    with pytest.raises(SystemExit):
+        parse_args(EASY + ["--advantage-norm", "robot"])
+    assert "--advantage-norm" in capsys.readouterr().err
+    # files written before the option existed were trained with the batch-wide one
+    from train.args import saved_args
+    assert saved_args({"preset": "meanfield"}, "old.pt").advantage_norm == "batch"

@@ -13,6 +13,7 @@ from . import files
 OBS_SCALES = ("count", "log1p")
 CRITIC_INPUTS = ("mean", "concat")
 SELECTIONS = ("last", "best")
+ADVANTAGE_NORMS = ("batch", "swarm")
 
 
 @dataclass
@@ -51,6 +52,12 @@ class Args:
     magnitude, and a ratio clipped at 1.2 lets a rare action grow only 20% per epoch)"""
     entropy: float = 0.001
     """entropy bonus coefficient"""
+    advantage_norm: str = "batch"
+    """how the GAE advantages are standardised before the PPO update: "batch" over the
+    whole batch (every swarm, step and robot together, TorchRL's normalize_advantage),
+    "swarm" within each swarm's episode, so that a swarm whose choices change its return
+    little (a low r_int under --train-set r_int_range) weighs as much in the gradient as one
+    where they change it a lot"""
     hidden: int = 64
     """units in each of the two hidden layers"""
     critic_input: str = "mean"
@@ -114,7 +121,7 @@ def decision_steps(args: Args, dt: float) -> int:
 
 # the values of options that older files do not record: what training did before they existed
 LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
-               "action_mask": False, "select": "last"}
+               "action_mask": False, "select": "last", "advantage_norm": "batch"}
 
 
 def saved_args(saved: dict, path) -> Args:

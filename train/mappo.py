@@ -38,7 +38,8 @@ from sacrifice_env.outputs import unwritable, write_atomic
 from sacrifice_env.torchrl_env import SacrificeEnv
 
 from . import files
-from .args import CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps, saved_args
+from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps,
+                   saved_args)
 from .networks import build_modules
 
 # torchrl 0.14 registers the policy's transforms with the env unless told not to; 0.11 (the
@@ -62,9 +63,9 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         elif f.name in ("set", "train_set"):
             parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
                                 help=_help(f.name))
-        elif f.name in ("obs_scale", "critic_input", "select"):
+        elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm"):
             choices = {"obs_scale": OBS_SCALES, "critic_input": CRITIC_INPUTS,
-                       "select": SELECTIONS}[f.name]
+                       "select": SELECTIONS, "advantage_norm": ADVANTAGE_NORMS}[f.name]
             parser.add_argument(flag, choices=choices, default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         else:
@@ -144,7 +145,8 @@ def train(args: Args) -> list[dict]:
     env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision)
     actor, critic = build_modules(cfg.N, args, cfg.window)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
-                       entropy_coeff=args.entropy, normalize_advantage=True)
+                       entropy_coeff=args.entropy,
+                       normalize_advantage=args.advantage_norm == "batch")
     # the advantages are normalised over robots as well as frames, on purpose: the robots
     # share one team reward and one actor; TorchRL warns about that on every update
     warnings.filterwarnings("ignore", message="You requested advantage normalization",
@@ -205,6 +207,8 @@ def train(args: Args) -> list[dict]:
         with torch.no_grad():
             loss.value_estimator(batch, params=loss.critic_network_params,
                                  target_params=loss.target_critic_network_params)
+        if args.advantage_norm == "swarm":
+            batch["advantage"] = _standardise_per_swarm(batch["advantage"])
         buffer.empty()
         buffer.extend(batch.reshape(-1))
         loss_before = _batch_loss(loss, buffer)
@@ -261,6 +265,14 @@ def train(args: Args) -> list[dict]:
     _save(out / "policy.pt", {"actor": state, "args": dataclasses.asdict(args),
                               "config": dataclasses.asdict(cfg), "iteration": chosen})
     return rows
+
+
+def _standardise_per_swarm(advantage: torch.Tensor) -> torch.Tensor:
+    """Advantages (swarms, decisions, robots, 1) standardised within each swarm."""
+    dims = tuple(range(1, advantage.dim()))
+    mean = advantage.mean(dim=dims, keepdim=True)
+    std = advantage.std(dim=dims, keepdim=True)
+    return (advantage - mean) / std.clamp_min(1e-8)
 
 
 def _csv(rows: list[dict]) -> str:
