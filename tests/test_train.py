@@ -392,3 +392,21 @@ def test_the_advantage_normalisation_option_is_recorded_and_checked(tmp_path, ca
     # files written before the option existed were trained with the batch-wide one
     from train.args import saved_args
     assert saved_args({"preset": "meanfield"}, "old.pt").advantage_norm == "batch"
+
+
+def test_the_sweep_keeps_the_earlier_settings_of_runs_not_yet_retrained(tmp_path):
+    from train import sweep
+
+    def parsed(algo, preset, r_int):
+        argv = ["--preset", preset, "--out", str(tmp_path), *sweep.settings(algo, preset, r_int)]
+        return parse_args(argv)
+
+    new = parsed("mappo", "meanfield", 1.0)
+    assert (new.minibatch, new.total_iters, new.select) == (1024, 40, "best")
+    general = parsed("mappo", "meanfield", sweep.GENERAL)
+    assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
+    for algo, preset in sweep.EARLIER:
+        old = parsed(algo, preset, None if preset in sweep.SPATIAL else sweep.R_INT[preset][0])
+        assert (old.minibatch, old.total_iters) == (4096, 30), (algo, preset)
+        # everything else is the shared recipe
+        assert (old.gamma, old.lmbda, old.switch_prior) == (new.gamma, new.lmbda, new.switch_prior)

@@ -47,14 +47,22 @@ ALGOS = ("mappo", "ippo")
 # decisions, GAE at lambda = 0.99 (a lost DR's switch pays off only after tau_p = 50
 # decisions, which lambda = 0.95 credits mostly through the critic), and an untrained actor
 # that switches with probability 0.08 a decision. 16,000 frames an iteration (32 meanfield
-# swarms x 500 decisions, 16 paper_abm swarms x 1,000), 30 iterations, evaluated on full
-# episodes every 5, and the actor of the best evaluation kept.
+# swarms x 500 decisions, 16 paper_abm swarms x 1,000) in minibatches of 1,024 (16 updates
+# an epoch), 40 iterations, evaluated on full episodes every 5, and the actor of the best
+# evaluation kept.
 RECIPE = {
     "meanfield": ["--train-T", "1000", "--num-envs", "32", "--decision-every", "2"],
     "paper_abm": ["--train-T", "200", "--num-envs", "16", "--decision-every", "0.2"],
 }
-SHARED = ["--total-iters", "30", "--gamma", "0.995", "--lmbda", "0.99", "--switch-prior", "0.08",
-          "--select", "best"]
+SHARED = ["--total-iters", "40", "--gamma", "0.995", "--lmbda", "0.99", "--switch-prior", "0.08",
+          "--minibatch", "1024", "--select", "best"]
+# Runs whose committed policies were trained before the recipe took 40 iterations of
+# minibatches of 1,024 frames (16 updates an epoch instead of 4; on meanfield it moved
+# r_int = 0.5 seed 2 out of the PL-pool basin, 0.139 -> 0.190): their earlier settings,
+# so that the sweep rebuilds exactly what results/ holds until they are retrained.
+EARLIER = {("ippo", "meanfield"), ("mappo", "paper_abm"), ("ippo", "paper_abm"),
+           ("mappo", "cylinder10")}
+EARLIER_FLAGS = ["--total-iters", "30", "--minibatch", "4096"]
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
 
 # One policy for every r_int (issue #11): meanfield MAPPO whose training swarms each draw
@@ -83,7 +91,8 @@ def settings(algo: str, preset: str, r_int: float | None = None) -> list[str]:
     overrides an earlier one)."""
     if r_int == GENERAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
-    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
+    earlier = EARLIER_FLAGS if (algo, preset) in EARLIER else []
+    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON, *earlier]
 
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int) -> str:
