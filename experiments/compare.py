@@ -54,8 +54,8 @@ def _label(cfg: SwarmConfig) -> str:
 
 
 def provenance(cfg: SwarmConfig, args) -> str:
-    sets = " ".join(f"--set {k}={v!r}" for k, v in args.set)
-    return (f"sacrifice compare --preset {args.preset} {sets} --runs {args.runs} --seed {args.seed} "
+    sets = "".join(f" --set {k}={v!r}" for k, v in args.set)
+    return (f"sacrifice compare --preset {args.preset}{sets} --runs {args.runs} --seed {args.seed} "
             f"--alpha {args.alpha}; N={cfg.N} r_L={cfg.r_L:g} r_int={cfg.r_int:g} tau_p={cfg.tau_p:g} "
             f"T={cfg.T:g} dt={cfg.dt:g} loss={cfg.loss} interactions={cfg.interactions} "
             f"collaboration={cfg.collaboration}; commit {commit()}")
