@@ -17,12 +17,17 @@ class OptimalFixed(Policy):
     floor or ceil of ``N f*`` (at least 1, at most N - 1), whichever eq. (2) rates higher
     (:func:`sacrifice_env.analytic.optimal_fixed_n_pl`). Eqs. (2)-(3) assume basic
     collaboration and memoryless loss and interactions (the ``meanfield`` preset); under
-    other configs the count is still eq. (3)'s, but no longer necessarily the best."""
+    other configs the count is still eq. (3)'s, but no longer necessarily the best.
+    Under ``r_int_schedule`` (changing regimes) it is the integer N_PL of the best
+    duration-weighted eq. (2) over the schedule's pieces
+    (:func:`sacrifice_env.analytic.piecewise_fixed_n_pl`)."""
 
     name = "optimal_fixed"
     reads_observation = False
 
     def initial_pl(self, cfg: SwarmConfig) -> int:
+        if cfg.r_int_schedule is not None:
+            return analytic.piecewise_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int_pieces())
         return int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int))
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:

@@ -196,6 +196,30 @@ def analytic_optimum(N, r_L, r_int, tau_p) -> Optimum:
     )
 
 
+def piecewise_optimum(N: float, r_L: float, tau_p: float, pieces) -> float:
+    """The reference of changing interaction regimes (``r_int_schedule``): the analytic
+    optimum of each regime, weighted by its duration. ``pieces`` are (r_int, seconds)
+    pairs, as :meth:`SwarmConfig.r_int_pieces` gives them. It takes every regime to be in
+    its own steady state from its first second, which no strategy can be (the switching
+    dynamics relax over about tau_p after each change), so it bounds what any strategy
+    reaches without being reachable itself."""
+    rates, seconds = (np.asarray(v, dtype=float) for v in zip(*pieces))
+    if rates.size == 0 or not np.all(seconds > 0):
+        raise ValueError(f"pieces={pieces!r}: must be (r_int, seconds) pairs with seconds > 0")
+    best = analytic_optimum(N, r_L, rates, tau_p).productivity
+    return float(np.sum(np.asarray(best) * seconds) / np.sum(seconds))
+
+
+def piecewise_fixed_n_pl(N: int, r_L: float, pieces) -> int:
+    """The fixed N_PL (1 .. N - 1) of the best duration-weighted eq. (2) over ``pieces``
+    ((r_int, seconds) pairs): :func:`optimal_fixed_n_pl` for changing regimes. A fixed
+    mode relaxes within about 1 / (r_L + k N_PL) of a change, so its transients are
+    ignored."""
+    n_pl = np.arange(1, int(N))
+    score = sum(seconds * fixed_mode_productivity(N, n_pl, r_L, rate) for rate, seconds in pieces)
+    return int(n_pl[int(np.argmax(score))])
+
+
 # --- transients and stability --------------------------------------------------------------
 def collaborative_rhs(t, n, N, r_L, r_int, tau_p, r_ms):
     """Right-hand side of eq. (8) for n = (NL, L, D, P); r_ms = 0 gives fixed modes, eq. (1)."""

@@ -96,6 +96,13 @@ class SwarmConfig:
     """Domain randomisation of the interaction rate: (low, high) in 1/s; every reset draws
     each swarm's r_int log-uniformly from it, replacing ``r_int``. Well-mixed interactions
     only (``periodic`` or ``poisson``). None: every swarm has ``r_int``."""
+    r_int_schedule: tuple[tuple[float, float], ...] | None = None
+    """Changing interaction regimes (beyond the paper): a piecewise-constant r_int over the
+    episode, as (start, rate) pairs in seconds and 1/s, the first starting at 0 and the
+    starts increasing; each rate holds until the next start (the last until T), replacing
+    ``r_int``. Well-mixed interactions only. Periodic events keep their phase across a
+    change: an event falls wherever the expected count since t = 0 reaches a whole number.
+    None: one rate for the whole episode."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -161,6 +168,7 @@ class SwarmConfig:
         _check_choice(self, "initial_state", INITIAL_STATES)
         _check_real(self, "random_pl_max", low=0.0, high=1.0)
         self._check_r_int_range()
+        self._check_r_int_schedule()
         self._check_spatial()
         memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:
@@ -220,10 +228,63 @@ class SwarmConfig:
             )
         object.__setattr__(self, "r_int_range", (float(value[0]), float(value[1])))
 
+    def _check_r_int_schedule(self) -> None:
+        value = self.r_int_schedule
+        if value is None:
+            return
+        form = ("must be a non-empty sequence of (start, rate) pairs: starts in seconds, "
+                "the first 0, increasing and below T; rates finite floats >= 0, 1/s")
+        if isinstance(value, str) or not isinstance(value, Sequence) or len(value) == 0:
+            raise ValueError(f"r_int_schedule={value!r} out of range: {form}")
+        pieces = []
+        for i, piece in enumerate(value):
+            ok = isinstance(piece, Sequence) and not isinstance(piece, str) and len(piece) == 2
+            ok = ok and all(_is_real(v) and math.isfinite(v) for v in piece)
+            if not ok:
+                raise ValueError(f"r_int_schedule[{i}]={piece!r} out of range: {form}")
+            start, rate = float(piece[0]), float(piece[1])
+            previous = pieces[-1][0] if pieces else None
+            if (i == 0 and start != 0.0) or (previous is not None and start <= previous) \
+                    or start >= self.T:
+                raise ValueError(f"r_int_schedule[{i}]={piece!r} out of range: the first "
+                                 f"start must be 0, each later one above the one before, "
+                                 f"all below T={self.T!r} s")
+            if rate < 0.0 or rate * self.dt > MAX_EVENTS_PER_STEP:
+                raise ValueError(
+                    f"r_int_schedule[{i}]={piece!r} out of range: its rate must be a finite "
+                    f"float in [0, {MAX_EVENTS_PER_STEP / self.dt:g}] 1/s (rate * dt <= "
+                    f"{MAX_EVENTS_PER_STEP:g} events per step; lower dt)"
+                )
+            pieces.append((start, rate))
+        if self.r_int_range is not None:
+            raise ValueError("give r_int_schedule or r_int_range, not both")
+        if self.interactions == "spatial":
+            raise ValueError(
+                "r_int_schedule applies to well-mixed interactions only; this config has "
+                "interactions='spatial', where robots meet by line of sight"
+            )
+        object.__setattr__(self, "r_int_schedule", tuple(pieces))
+
     @property
     def max_r_int(self) -> float:
         """The largest swarm-wide interaction rate any swarm of this config can have, 1/s."""
+        if self.r_int_schedule is not None:
+            return max(rate for _, rate in self.r_int_schedule)
         return self.r_int if self.r_int_range is None else max(self.r_int, self.r_int_range[1])
+
+    def r_int_pieces(self, start: float = 0.0, end: float | None = None):
+        """The rates of [start, end] seconds (default to T) as (rate, seconds) pairs: the
+        schedule's pieces cut to the span, or ``r_int`` for all of it."""
+        end = self.T if end is None else end
+        if self.r_int_schedule is None:
+            return ((self.r_int, end - start),)
+        starts = [s for s, _ in self.r_int_schedule] + [math.inf]
+        out = []
+        for (s, rate), nxt in zip(self.r_int_schedule, starts[1:]):
+            seconds = min(nxt, end) - max(s, start)
+            if seconds > 0:
+                out.append((rate, seconds))
+        return tuple(out)
 
     def _check_spatial(self) -> None:
         _check_choice(self, "placement", PLACEMENTS)

@@ -99,8 +99,9 @@ class Simulator:
         self.device = torch.device(device)
         self.r_int = None
         if r_int is not None:
-            if cfg.r_int_range is not None:
-                raise ValueError("give per-swarm r_int or a config with r_int_range, not both")
+            for field in ("r_int_range", "r_int_schedule"):
+                if getattr(cfg, field) is not None:
+                    raise ValueError(f"give per-swarm r_int or a config with {field}, not both")
             rates = torch.as_tensor(r_int, dtype=torch.float64).flatten()
             for value in sorted(set(rates.tolist())):
                 cfg.replace(r_int=value)  # validates each rate as the config would
@@ -188,7 +189,8 @@ class Simulator:
             placement = torch.zeros((B, N, 2), dtype=torch.float32, device=dev)
             sight = torch.zeros((B, 0, 0), dtype=torch.bool, device=dev)
         if r_int is None:
-            r_int = torch.full((B,), self.cfg.r_int, dtype=torch.float64, device=dev)
+            rate = self.cfg.r_int_pieces(0.0, self.cfg.dt)[0][0]  # under a schedule, at t = 0
+            r_int = torch.full((B,), rate, dtype=torch.float64, device=dev)
             if self.cfg.r_int_range is not None:
                 low, high = (math.log(v) for v in self.cfg.r_int_range)
                 u = torch.rand(B, generator=generator, device=dev, dtype=torch.float64)

@@ -140,6 +140,11 @@ def predict(policy, config: SwarmConfig) -> float:
     r_ms = alpha / r_int for the adaptive rule (the paper's analytic adaptive scheme)."""
     name = getattr(policy, "name", None)
     c = config
+    if c.r_int_schedule is not None and name != "individual":
+        raise ValueError(
+            f"no mean-field steady state for policy {name!r} under r_int_schedule: each "
+            "change of regime starts a transient (analytic.piecewise_optimum bounds them all)"
+        )
     if name in ("fixed", "optimal_fixed"):
         n_pl = policy.initial_pl(c)
         n_pl = len(n_pl) if isinstance(n_pl, tuple) else n_pl

@@ -124,6 +124,21 @@ class _WellMixed:
         # row-major order of the N x N table without its diagonal (which is never built:
         # it would take N^2 memory)
         self._n_pairs = cfg.N * (cfg.N - 1)
+        # r_int_schedule: each piece's start and length in steps and its events per step
+        self._schedule = None
+        if cfg.r_int_schedule is not None:
+            starts = [start / cfg.dt for start, _ in cfg.r_int_schedule]
+            lengths = [b - a for a, b in zip(starts, starts[1:])] + [math.inf]
+            self._schedule = tuple(
+                torch.tensor(v, dtype=torch.float64, device=self._device)
+                for v in (starts, lengths, [rate * cfg.dt for _, rate in cfg.r_int_schedule])
+            )
+
+    def _expected(self, t: torch.Tensor) -> torch.Tensor:
+        """Expected events of a scheduled swarm from time 0 to step ``t`` (float64)."""
+        starts, lengths, per_step = self._schedule
+        elapsed = (t.to(torch.float64).unsqueeze(-1) - starts).clamp_(min=0.0)
+        return (elapsed.minimum(lengths) * per_step).sum(dim=-1)
 
     def _counts(self, state: SwarmState, generator: torch.Generator) -> torch.Tensor:
         raise NotImplementedError
@@ -162,7 +177,7 @@ class PeriodicInteractions(_WellMixed):
         self._table = None
         if not per_swarm:
             steps = min(cfg.n_steps, self.TABLE_STEPS)
-            self._table = self._formula(torch.arange(steps, device=self._device), self._per_step)
+            self._table = self._steps(torch.arange(steps, device=self._device))
 
     @staticmethod
     def _formula(t: torch.Tensor, per_step: float | torch.Tensor) -> torch.Tensor:
@@ -172,13 +187,21 @@ class PeriodicInteractions(_WellMixed):
         before = torch.floor(t * per_step + 1e-9)
         return (upto - before).to(torch.int64)
 
+    def _steps(self, t: torch.Tensor) -> torch.Tensor:
+        """Events of the steps ``t`` at the config's rate or schedule."""
+        if self._schedule is None:
+            return self._formula(t, self._per_step)
+        # an event wherever the expected count since 0 reaches a whole number
+        upto = torch.floor(self._expected(t + 1) + 1e-9)
+        return (upto - torch.floor(self._expected(t) + 1e-9)).to(torch.int64)
+
     def _counts(self, state, generator):
         if self._per_swarm:
             return self._formula(state.t, state.r_int * self._dt)
         table = self._table
         if table is not None and bool((state.t < table.shape[0]).all()):
             return table[state.t]
-        return self._formula(state.t, self._per_step)
+        return self._steps(state.t)
 
 
 class PoissonInteractions(_WellMixed):
@@ -188,6 +211,9 @@ class PoissonInteractions(_WellMixed):
         B = state.t.shape[0]
         if self._per_swarm:
             lam = (state.r_int * self._dt).to(torch.float32)
+        elif self._schedule is not None:
+            # the expected events of the step, exact where a change falls inside it
+            lam = (self._expected(state.t + 1) - self._expected(state.t)).to(torch.float32)
         else:
             lam = torch.full((B,), self._per_step, dtype=torch.float32, device=self._device)
         return torch.poisson(lam, generator=generator).to(torch.int64)

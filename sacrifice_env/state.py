@@ -63,7 +63,8 @@ class SwarmState:
     window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
     productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
     # each swarm's swarm-wide interaction rate, 1/s: the config's r_int, the simulator's
-    # per-swarm rates, or a draw from cfg.r_int_range at every reset (well-mixed only)
+    # per-swarm rates, or a draw from cfg.r_int_range at every reset (well-mixed only);
+    # under cfg.r_int_schedule, the schedule's first rate (the models read the schedule)
     r_int: torch.Tensor  # (B,) float64
     # spatial model only (zeros otherwise): where this run puts each robot's trajectory
     placement: torch.Tensor  # (B, N, 2) float32 angle about the axis (rad), shift along it (m)

@@ -30,6 +30,10 @@ CONFIGS = {
     "random_start": dict(preset="paper_abm", T=2.0, initial_state="random"),
     "random_r_int": dict(preset="meanfield", T=25.0, initial_state="random",
                          r_int_range=(0.01, 100.0)),
+    # changing interaction regimes (issue #14)
+    "r_int_schedule": dict(preset="meanfield", T=50.0, r_int_schedule=((0, 0.3), (20.0, 10.0))),
+    "r_int_schedule_periodic": dict(preset="paper_abm", T=2.0,
+                                    r_int_schedule=((0, 2.0), (0.5, 0.0), (1.0, 40.0))),
     # the conventions of third-party trainers: the mask in a dict observation, the episode
     # length as PettingZoo's max_cycles
     "dict_observations": dict(preset="meanfield", N=6, T=50.0, initial_pl=2, tau_p=5.0,

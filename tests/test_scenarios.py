@@ -1,0 +1,209 @@
+"""Scenarios beyond the paper (issue #14): changing interaction regimes.
+
+``r_int_schedule`` makes r_int piecewise constant over the episode. Its defaults leave the
+paper's scenarios as they were; these tests check the events it schedules step by step,
+its mean-field statistics per regime, its references and its bad input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from baselines import OptimalFixed
+from sacrifice_env import Simulator, analytic, make_config
+from sacrifice_env.core import OBS_FIELDS
+from sacrifice_env.evaluate import predict
+from sacrifice_env.torchrl_env import SacrificeEnv
+
+
+def _event_counts(cfg, B=1, steps=None, seed=0):
+    """Events of each step (steps x B), with nobody switching."""
+    sim = Simulator(cfg)
+    state = sim.init(B, torch.Generator().manual_seed(seed))
+    gen = torch.Generator().manual_seed(seed + 1)
+    keep = torch.zeros((B, cfg.N), dtype=torch.bool)
+    out = []
+    for _ in range(cfg.n_steps if steps is None else steps):
+        draws = sim.draw(state, gen)
+        out.append(draws.ev_valid.sum(dim=1))
+        sim.apply(state, keep, draws)
+    return torch.stack(out)
+
+
+def test_periodic_events_follow_the_schedule_step_by_step():
+    # dt = 0.25 s: 2/s is half an event a step, 8/s two; the change at 0.6 s falls inside
+    # step 2, whose expected count since 0 runs from 1.0 to 1.0 + 0.1 * 2 + 0.15 * 8 = 2.4
+    cfg = make_config("paper_abm", dt=0.25, T=2.0, r_int_schedule=((0, 2.0), (0.6, 8.0)))
+    # expected count at each step end: 0.5, 1.0, 2.4, 4.4, 6.4, 8.4, 10.4, 12.4
+    assert _event_counts(cfg)[:, 0].tolist() == [0, 1, 1, 2, 2, 2, 2, 2]
+
+
+def test_a_pause_in_the_schedule_has_no_events_and_keeps_the_phase():
+    # 1/s: an event every 4 steps of 0.25 s; nothing in [1.1, 2.1); then the count resumes
+    # from 1.1 expected events, so the next event is 0.9 s after the pause ends
+    cfg = make_config("paper_abm", dt=0.25, T=4.0,
+                      r_int_schedule=((0, 1.0), (1.1, 0.0), (2.1, 1.0)))
+    counts = _event_counts(cfg)[:, 0]
+    event_ends = [0.25 * (k + 1) for k in counts.nonzero().squeeze(1).tolist()]
+    assert event_ends == [1.0, 3.0, 4.0]
+
+
+@pytest.mark.parametrize("preset", ["paper_abm", "meanfield"])
+def test_a_one_piece_schedule_is_the_constant_rate(preset):
+    # the schedule's code path against the constant rate's: the same events (periodic) or
+    # the same Poisson means to float32 (meanfield), so the same draws and states
+    fields = dict(T=20.0) if preset == "paper_abm" else dict(T=200.0)
+    rate = make_config(preset).r_int
+    plain = make_config(preset, **fields)
+    scheduled = make_config(preset, **fields, r_int_schedule=((0, rate),))
+    assert torch.equal(_event_counts(plain, B=3), _event_counts(scheduled, B=3))
+
+
+def test_poisson_events_per_regime_match_the_rates():
+    cfg = make_config("meanfield", T=60.0, r_int_schedule=((0, 0.5), (20.0, 6.0), (45.5, 2.0)))
+    counts = _event_counts(cfg, B=400).double()  # steps x swarms
+    t = torch.arange(cfg.n_steps) * cfg.dt
+    for (start, rate), end in zip(cfg.r_int_schedule, (20.0, 45.5, 60.0)):
+        steps = (t >= start) & (t < end)
+        total = counts[steps].sum().item()
+        expected = rate * (end - start) * 400
+        assert abs(total - expected) < 5 * math.sqrt(expected), (rate, total, expected)
+
+
+def test_fixed_modes_reach_each_regimes_mean_field_steady_state():
+    # eq. (2) per regime: with N_PL fixed, each DR is a two-state chain (lost at r_L,
+    # corrected at k N_PL), which relaxes within about 1 / (r_L + k N_PL) <= 22 s of a
+    # change; the last 150 s of each 300 s regime are compared with it
+    n_pl, B = 8, 64
+    cfg = make_config("meanfield", T=900.0, initial_pl=n_pl,
+                      r_int_schedule=((0, 0.3), (300.0, 10.0), (600.0, 0.3)))
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(11)
+    keep = torch.zeros((B, cfg.N), dtype=torch.bool)
+    per_step = []
+    rates_at = {}
+    for k in range(cfg.n_steps):
+        result = sim.step(state, keep, gen)
+        per_step.append((result.code == 0).double().mean(dim=1))
+        if (k + 1) * cfg.dt in (290.0, 590.0):
+            rates_at[(k + 1) * cfg.dt] = sim.rates(state)[:, 0].mean().item()
+    nl = torch.stack(per_step)  # steps x swarms
+    for start, rate in cfg.r_int_schedule:
+        late = slice(round((start + 150) / cfg.dt), round((start + 300) / cfg.dt))
+        runs = nl[late].mean(dim=0).numpy()
+        sem = runs.std(ddof=1) / math.sqrt(B)
+        expected = float(analytic.fixed_mode_productivity(cfg.N, n_pl, cfg.r_L, rate))
+        # 5 standard errors, plus 0.005 for the steps of 0.25 s
+        assert abs(runs.mean() - expected) < 5 * sem + 0.005, (rate, runs.mean(), expected)
+    # the windowed rate a robot observes (window 2 tau_p = 200 s, all inside one regime at
+    # 290 and 590 s) is its share of the events, 2 r_int / N
+    assert rates_at[290.0] == pytest.approx(2 * 0.3 / cfg.N, rel=0.1)
+    assert rates_at[590.0] == pytest.approx(2 * 10.0 / cfg.N, rel=0.05)
+
+
+def test_the_default_is_one_rate_and_the_first_rate_is_the_states():
+    assert make_config("meanfield").r_int_schedule is None
+    cfg = make_config("meanfield", r_int=1.0, r_int_schedule=((0, 0.3), (100, 10.0)))
+    assert Simulator(cfg).init(2).r_int.tolist() == [0.3, 0.3]
+    assert cfg.max_r_int == 10.0
+
+
+def test_r_int_pieces_cut_the_schedule_to_a_span():
+    cfg = make_config("meanfield", T=1000.0, r_int_schedule=((0, 0.3), (300, 10.0), (600, 0.3)))
+    assert cfg.r_int_pieces() == ((0.3, 300.0), (10.0, 300.0), (0.3, 400.0))
+    assert cfg.r_int_pieces(500.0) == ((10.0, 100.0), (0.3, 400.0))
+    assert cfg.r_int_pieces(310.0, 320.0) == ((10.0, 10.0),)
+    assert make_config("meanfield", r_int=2.0).r_int_pieces(100.0) == ((2.0, 900.0),)
+
+
+def test_the_piecewise_references_reduce_to_the_constant_ones():
+    N, r_L, tau_p = 30, 0.04, 100.0
+    for rate in (0.3, 1.0, 10.0):
+        one = analytic.analytic_optimum(N, r_L, rate, tau_p).productivity
+        assert analytic.piecewise_optimum(N, r_L, tau_p, ((rate, 50.0), (rate, 950.0))) \
+            == pytest.approx(float(one), rel=1e-12)
+        assert analytic.piecewise_fixed_n_pl(N, r_L, ((rate, 1.0),)) \
+            == int(analytic.optimal_fixed_n_pl(N, r_L, rate))
+    low, high = (float(analytic.analytic_optimum(N, r_L, r, tau_p).productivity) for r in (0.3, 10.0))
+    assert analytic.piecewise_optimum(N, r_L, tau_p, ((0.3, 100.0), (10.0, 300.0))) \
+        == pytest.approx((100 * low + 300 * high) / 400, rel=1e-12)
+    # a regime that lasts almost nothing does not move the best fixed count
+    assert analytic.piecewise_fixed_n_pl(N, r_L, ((10.0, 1000.0), (0.3, 1e-6))) \
+        == int(analytic.optimal_fixed_n_pl(N, r_L, 10.0))
+    with pytest.raises(ValueError, match="seconds > 0"):
+        analytic.piecewise_optimum(N, r_L, tau_p, ((1.0, 0.0),))
+
+
+def test_optimal_fixed_under_a_schedule_beats_each_regimes_own_count():
+    cfg = make_config("meanfield", r_int_schedule=((0, 0.3), (500, 10.0)))
+    n = OptimalFixed().initial_pl(cfg)
+    pieces = cfg.r_int_pieces()
+
+    def weighted(n_pl):
+        return sum(s * analytic.fixed_mode_productivity(cfg.N, n_pl, cfg.r_L, r) for r, s in pieces)
+
+    for rate in (0.3, 10.0):
+        own = int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, rate))
+        assert weighted(n) >= weighted(own)
+    assert weighted(n) >= max(weighted(m) for m in (n - 1, n + 1))
+
+
+def test_mean_field_predictions_are_refused_under_a_schedule():
+    cfg = make_config("meanfield", r_int_schedule=((0, 0.3), (500, 10.0)))
+    with pytest.raises(ValueError, match="r_int_schedule"):
+        predict(OptimalFixed(), cfg)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ((), r"r_int_schedule=\(\) out of range"),
+    ("0.3", r"r_int_schedule='0.3' out of range"),
+    (((1.0, 0.3),), r"r_int_schedule\[0\]=\(1.0, 0.3\) out of range: the first start must be 0"),
+    (((0, 0.3), (0, 1.0)), r"r_int_schedule\[1\].*each later one above"),
+    (((0, 0.3), (200, 1.0), (100, 2.0)), r"r_int_schedule\[2\].*each later one above"),
+    (((0, 0.3), (1000.0, 1.0)), r"r_int_schedule\[1\].*below T=1000.0"),
+    (((0, -0.3),), r"r_int_schedule\[0\].*rate must be a finite float in \[0, 40000\]"),
+    (((0, math.nan),), r"r_int_schedule\[0\]=\(0, nan\) out of range"),
+    (((0, 1e6),), r"r_int_schedule\[0\].*events per step"),
+    (((0, 0.3, 1),), r"r_int_schedule\[0\]=\(0, 0.3, 1\) out of range"),
+    (((0, True),), r"r_int_schedule\[0\]=\(0, True\) out of range"),
+])
+def test_bad_schedules_are_rejected_naming_the_field(bad, match):
+    with pytest.raises(ValueError, match=match):
+        make_config("meanfield", r_int_schedule=bad)
+
+
+def test_a_schedule_does_not_mix_with_other_rate_sources():
+    with pytest.raises(ValueError, match="r_int_schedule or r_int_range, not both"):
+        make_config("meanfield", r_int_schedule=((0, 1.0),), r_int_range=(0.1, 1.0))
+    with pytest.raises(ValueError, match="well-mixed interactions only"):
+        make_config("cylinder10", r_int_schedule=((0, 1.0),))
+    with pytest.raises(ValueError, match="per-swarm r_int or a config with r_int_schedule"):
+        Simulator(make_config("meanfield", r_int_schedule=((0, 1.0),)), r_int=[1.0, 2.0])
+
+
+def test_torchrl_env_with_a_schedule_passes_check_env_specs():
+    env = SacrificeEnv(batch_size=3, preset="meanfield", T=10.0,
+                       r_int_schedule=((0, 0.3), (5.0, 10.0)))
+    check_env_specs(env, seed=0)
+
+
+def test_observed_rates_stay_below_the_bound_of_the_busiest_regime():
+    cfg = make_config("paper_abm", T=4.0, r_int_schedule=((0, 1.0), (2.0, 40.0)))
+    sim = Simulator(cfg)
+    state = sim.init(8)
+    gen = torch.Generator().manual_seed(0)
+    high = sim.observation_high()
+    keep = torch.zeros((8, cfg.N), dtype=torch.bool)
+    seen = []
+    for _ in range(cfg.n_steps):
+        sim.step(state, keep, gen)
+        obs = sim.observe(state)
+        assert bool((obs <= high).all())
+        seen.append(obs[..., OBS_FIELDS.index("rate_all")].max().item())
+    assert max(seen) > 1.0 and np.isfinite(seen).all()
