@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import special
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
@@ -194,6 +195,25 @@ def analytic_optimum(N, r_L, r_int, tau_p) -> Optimum:
         by_strategy={k: squeeze(v) for k, v in by.items()},
         best_r_ms=squeeze(np.asarray(collab[1])),
     )
+
+
+def fix_success_probability(fix_noise: ArrayLike, gamma_thresh: ArrayLike) -> np.ndarray:
+    """The chance q that a noisy fix leaves a robot not lost: its residual |Z| fix_noise dp0
+    (``SwarmConfig.fix_noise``) is at most the threshold error -log(1 - gamma_thresh) dp0,
+    so q = erf(-log(1 - gamma_thresh) / (fix_noise sqrt 2)); 1 for perfect fixes.
+
+    Under memoryless loss and basic collaboration (the ``meanfield`` preset) a fix that
+    fails leaves the robot lost and one that succeeds makes it as good as a perfect one, so
+    every closed form here holds with the correction rate k replaced by q k: pass q r_int
+    for r_int (but the adaptive rule's r_ms = alpha / r_int keeps the true r_int, which is
+    what its robots observe). Under smart collaboration or the other loss models a fix's
+    residual also shortens the next time to getting lost, and no closed form applies."""
+    fix_noise, gamma_thresh = np.broadcast_arrays(np.asarray(fix_noise, dtype=float),
+                                                  np.asarray(gamma_thresh, dtype=float))
+    with np.errstate(divide="ignore"):
+        x = -np.log1p(-gamma_thresh) / (fix_noise * np.sqrt(2.0))
+    out = np.where(fix_noise > 0, special.erf(x), 1.0)
+    return out[()] if out.ndim == 0 else out
 
 
 def piecewise_optimum(N: float, r_L: float, tau_p: float, pieces) -> float:

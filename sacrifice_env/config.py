@@ -29,6 +29,8 @@ from . import memory
 DP0_RANGE = (1e-6, 1e6)
 GAMMA_THRESH_RANGE = (1e-6, 1.0 - 1e-6)
 TAU_P_RANGE = (1e-6, 1e12)
+# fix_noise in units of dp0: beyond it a fix leaves gamma at 1 in float32 anyway
+FIX_NOISE_MAX = 100.0
 
 LOSS_MODELS = ("deterministic", "poisson", "drift")
 INTERACTION_MODELS = ("periodic", "poisson", "spatial")
@@ -103,6 +105,12 @@ class SwarmConfig:
     ``r_int``. Well-mixed interactions only. Periodic events keep their phase across a
     change: an event falls wherever the expected count since t = 0 reaches a whole number.
     None: one rate for the whole episode."""
+    fix_noise: float = 0.0
+    """Noisy fixes (beyond the paper): a PL's correction leaves the corrected robot a
+    residual error |Z| * fix_noise * dp0, Z standard normal (a half-normal of scale
+    fix_noise * dp0, metres), in place of the error it had. The dead reckoning error then
+    grows on top of it. Switching back from PL and ending PL_dagger stay exact. 0: every
+    fix is perfect, as in the paper."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -169,6 +177,7 @@ class SwarmConfig:
         _check_real(self, "random_pl_max", low=0.0, high=1.0)
         self._check_r_int_range()
         self._check_r_int_schedule()
+        _check_real(self, "fix_noise", low=0.0, high=FIX_NOISE_MAX)
         self._check_spatial()
         memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:

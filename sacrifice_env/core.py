@@ -11,7 +11,8 @@ One step, from t to t + dt, in this order (the order is part of the model):
    frozen; a PL that switches becomes a DR with zero error; PL_dagger ignores its action.
 2. Dead reckoners' errors grow to t + dt (the loss model).
 3. The step's interaction events happen, with the modes of step 1 and the lost flags of
-   step 2: a PL corrects the DR it meets (only a lost one under basic collaboration). A
+   step 2: a PL corrects the DR it meets (only a lost one under basic collaboration),
+   to zero error or, with ``fix_noise``, to a drawn residual. A
    PL_dagger corrects no one. Every event counts for both robots in the "all" window;
    a DR meeting a PL or PL_dagger counts for both in the "effective" window.
 4. PL_dagger robots whose time is up become PL (error zero).
@@ -133,6 +134,7 @@ class Simulator:
         self._code_features = _CODE_FEATURES.to(self.device)
         self._code_one_hot = _CODE_ONE_HOT.to(self.device)
         self._random_start = cfg.initial_state == "random"
+        self._fix_sigma = dp0 * cfg.fix_noise if cfg.fix_noise > 0 else None
         self._pd_fixed: dict[int, torch.Tensor] = {}
         self._slot_base: dict[int, torch.Tensor] = {}
 
@@ -209,6 +211,7 @@ class Simulator:
             mode=mode,
             err=err,
             age=age,
+            residual=zeros_f.clone(),
             pd_elapsed=zeros_f.clone(),
             pd_needed=zeros_f.clone(),
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
@@ -289,7 +292,11 @@ class Simulator:
                 f"{a.shape[1]} interaction events in one step overflow the "
                 f"{self._window_dtype} window counters; lower dt"
             )
-        return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid)
+        fix = None
+        if self._fix_sigma is not None:  # drawn last: a perfect-fix config draws as before
+            fix = torch.randn((B, N), generator=generator, device=self.device)
+            fix = fix.abs_().mul_(self._fix_sigma)
+        return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid, fix=fix)
 
     def step(
         self, state: SwarmState, switch: torch.Tensor, generator: torch.Generator,
@@ -322,6 +329,9 @@ class Simulator:
         ``switch`` is checked first as in :meth:`step` unless ``validate=False``."""
         if validate:
             self.check_switch(state, switch)
+        if self._fix_sigma is not None and draws.fix is None:
+            raise ValueError("this config has fix_noise > 0: the draws need a fix residual "
+                             "per robot (Draws.fix), as Simulator.draw gives them")
         s = state
         if switch.dtype != torch.bool:
             switch = switch.to(torch.bool)
@@ -334,6 +344,7 @@ class Simulator:
             s.pd_needed = torch.where(to_pd, draws.pd_steps, s.pd_needed)
             s.err.masked_fill_(to_dr, 0.0)
             s.age.masked_fill_(to_dr, 0)
+            s.residual.masked_fill_(to_dr, 0.0)
 
         # 2. error growth of dead reckoners
         dr = s.mode == DR
@@ -409,7 +420,12 @@ class Simulator:
         counts.index_add_(1, ends, values)
         counts = counts.view(3, B, N).transpose(0, 1)
         corrected = counts[:, 2] > 0
-        s.err.masked_fill_(corrected, 0.0)
+        if draws.fix is None:
+            s.err.masked_fill_(corrected, 0.0)
+        else:
+            # a noisy fix: the residual replaces the error, and the loss model grows on it
+            s.err = torch.where(corrected, draws.fix, s.err)
+            s.residual = torch.where(corrected, draws.fix, s.residual)
         s.age.masked_fill_(corrected, 0)
         return counts[:, :2]
 

@@ -58,6 +58,8 @@ class DeterministicLoss:
         self._L = cfg.tau_L_steps
         self._thresh = const.err_thresh
         self._max_ratio = self.MAX_ERR_OVER_DP0 / -math.log1p(-cfg.gamma_thresh)
+        self._noisy = cfg.fix_noise > 0
+        self._max_err = const.dp0 * self.MAX_ERR_OVER_DP0
 
     def draw(self, B: int, generator: torch.Generator) -> None:
         return None
@@ -77,13 +79,20 @@ class DeterministicLoss:
         # age == tau_L_steps, so err == err_thresh there, which is not lost (the test is
         # strict) and the crossing falls exactly tau_L after the correction
         ratio = torch.div(state.age, self._L).clamp_(max=self._max_ratio)
+        if self._noisy:
+            # a noisy fix's residual, plus the same growth: lost tau_L (1 - residual /
+            # err_thresh) after the fix (at once if the residual is past the threshold)
+            grown = torch.minimum(ratio * self._thresh + state.residual, self._max_err)
+            state.err = torch.where(dr, grown, state.err)
+            return
         state.err = torch.where(dr, ratio * self._thresh, state.err)
 
 
 class PoissonLoss:
     """Mean-field loss: a not-lost DR gets lost at rate r_L (memoryless). The error then
     jumps to twice the threshold error, gamma = 1 - (1 - gamma_thresh)^2, and stays there
-    until a correction: only the lost flag matters to the dynamics."""
+    until a correction: only the lost flag matters to the dynamics. A noisy fix's residual
+    is the error until then; one past the threshold leaves the robot lost."""
 
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         self._p = -math.expm1(-cfg.r_L * cfg.dt)
@@ -233,6 +242,7 @@ class DriftLoss:
         self._samples = offset.shape[1]
         self._offset = offset.reshape(-1, 3).to(torch.float32).to(device)
         self._row = (torch.arange(cfg.N, device=device) * self._samples).view(1, -1)
+        self._noisy = cfg.fix_noise > 0
 
     def draw(self, B: int, generator: torch.Generator) -> None:
         return None
@@ -250,7 +260,12 @@ class DriftLoss:
         now = (state.t + 1).clamp(max=self._samples - 1).view(-1, 1)
         ref = (now - state.age.to(torch.int64)).clamp_(min=0)
         delta = self._offset[self._row + now] - self._offset[self._row + ref]
-        state.err = torch.where(dr, torch.linalg.vector_norm(delta, dim=-1), state.err)
+        err = torch.linalg.vector_norm(delta, dim=-1)
+        if self._noisy:
+            # the residual of a noisy fix adds to the drift since it (the worst case of
+            # |residual + drift|: their directions are not modelled)
+            err = err + state.residual
+        state.err = torch.where(dr, err, state.err)
 
 
 class SpatialInteractions:

@@ -57,6 +57,8 @@ class SwarmState:
     # Step counts are float32 (exact below 2**24 steps, which the config enforces) because
     # they feed float arithmetic every step, and conversions dominate at small B.
     age: torch.Tensor  # (B, N) steps since the last correction (meaningful for DRs)
+    # the error the last fix left (cfg.fix_noise; zero after a perfect fix or a switch to DR)
+    residual: torch.Tensor  # (B, N) float32 metres
     pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
     pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
@@ -108,6 +110,7 @@ class Draws:
     ev_a: torch.Tensor  # (B, M) int64 first robot of each event
     ev_b: torch.Tensor  # (B, M) int64 second robot
     ev_valid: torch.Tensor  # (B, M) bool the event happens
+    fix: torch.Tensor | None = None  # (B, N) float32 residual of a fix now (cfg.fix_noise > 0)
 
     def select(self, index) -> Draws:
         """The draws of the swarms at ``index``, as if drawn for them alone."""

@@ -1,8 +1,10 @@
-"""Scenarios beyond the paper (issue #14): changing interaction regimes.
+"""Scenarios beyond the paper (issue #14): changing interaction regimes and noisy fixes.
 
-``r_int_schedule`` makes r_int piecewise constant over the episode. Its defaults leave the
-paper's scenarios as they were; these tests check the events it schedules step by step,
-its mean-field statistics per regime, its references and its bad input.
+``r_int_schedule`` makes r_int piecewise constant over the episode; ``fix_noise`` leaves
+a residual error after every PL's correction. Their defaults leave the paper's scenarios
+as they were; these tests check their transitions step by step, their mean-field
+statistics against the closed forms they should still obey, their references and their
+bad input.
 """
 
 from __future__ import annotations
@@ -14,8 +16,11 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from scipy import stats
+
 from baselines import OptimalFixed
-from sacrifice_env import Simulator, analytic, make_config
+from conftest import assert_same_state, codes, hand_draws, no_switch, set_robot, switch_of
+from sacrifice_env import AgentState, Simulator, analytic, make_config
 from sacrifice_env.core import OBS_FIELDS
 from sacrifice_env.evaluate import predict
 from sacrifice_env.torchrl_env import SacrificeEnv
@@ -207,3 +212,155 @@ def test_observed_rates_stay_below_the_bound_of_the_busiest_regime():
         assert bool((obs <= high).all())
         seen.append(obs[..., OBS_FIELDS.index("rate_all")].max().item())
     assert max(seen) > 1.0 and np.isfinite(seen).all()
+
+
+# --- noisy fixes -----------------------------------------------------------------------------
+NL, LOST = AgentState.DR_NotLost, AgentState.DR_Lost
+
+
+def _noisy(loss="poisson", collaboration="basic", fix_noise=0.5, **fields):
+    base = dict(N=4, dt=1.0, T=100.0, loss=loss, r_L=0.1, interactions="poisson", r_int=1.0,
+                collaboration=collaboration, tau_p=5.0, pl_dagger="deterministic")
+    if loss == "deterministic":
+        base.update(r_L=1 / 10.0)
+    base.update(fields)
+    return Simulator(make_config(None, fix_noise=fix_noise, **base))
+
+
+def _with_fix(sim, draws, residuals):
+    draws.fix = torch.tensor([residuals], dtype=torch.float32)
+    return draws
+
+
+@pytest.mark.parametrize("share, code", [(0.3, NL), (1.5, LOST)])
+def test_a_noisy_fix_leaves_its_residual_as_the_error(share, code):
+    sim = _noisy()
+    state = sim.init(1)
+    set_robot(sim, state, 0, "DR", lost=True)
+    set_robot(sim, state, 1, "PL")
+    thr = float(sim.const.err_thresh[0])
+    draws = _with_fix(sim, hand_draws(sim, [(1, 0)]), [share * thr, 9.0, 9.0, 9.0])
+    sim.apply(state, no_switch(sim), draws)
+    # only the corrected robot takes its residual; a past-threshold one stays lost
+    assert codes(sim, state)[:2] == [code, AgentState.PL]
+    assert float(state.err[0, 0]) == pytest.approx(share * thr)
+    assert float(state.residual[0, 0]) == pytest.approx(share * thr)
+    assert float(state.err[0, 1]) == 0.0 and float(state.residual[0, 2]) == 0.0
+    assert int(state.age[0, 0]) == 0
+    gamma = sim.observe(state)[0, 0, OBS_FIELDS.index("gamma")].item()
+    assert gamma == pytest.approx(1 - math.exp(-share * thr / sim.cfg.dp0), rel=1e-6)
+
+
+def test_after_a_noisy_fix_a_deterministic_dr_is_lost_sooner():
+    # tau_L = 10 steps; a residual of half the threshold error leaves 5 steps: the error
+    # is residual + age / 10 * err_thresh, lost once strictly above the threshold
+    sim = _noisy(loss="deterministic")
+    state = sim.init(1)
+    set_robot(sim, state, 0, "DR", age=30)
+    set_robot(sim, state, 1, "PL")
+    thr = float(sim.const.err_thresh[0])
+    sim.apply(state, no_switch(sim), _with_fix(sim, hand_draws(sim, [(0, 1)]), [0.5 * thr, 0, 0, 0]))
+    seen = []
+    for step in range(1, 8):
+        sim.apply(state, no_switch(sim), _with_fix(sim, hand_draws(sim), [0.0] * 4))
+        assert float(state.err[0, 0]) == pytest.approx((0.5 + step / 10) * thr, rel=1e-6)
+        seen.append(codes(sim, state)[0])
+    assert seen == [NL] * 5 + [LOST] * 2
+
+
+def test_switching_back_from_pl_is_exact_under_noisy_fixes():
+    sim = _noisy(loss="deterministic")
+    state = sim.init(1)
+    set_robot(sim, state, 0, "PL")
+    state.residual[0, 0] = 0.2  # left from a fix before it became a PL
+    sim.apply(state, switch_of(sim, [0]), _with_fix(sim, hand_draws(sim), [0.0] * 4))
+    assert float(state.residual[0, 0]) == 0.0
+    assert float(state.err[0, 0]) == pytest.approx(float(sim.const.err_thresh[0]) / 10)
+
+
+def test_noisy_fixes_under_drift_loss_add_the_residual_to_the_drift():
+    noisy = Simulator(make_config("cylinder10", placement="identity", fix_noise=0.5))
+    exact = Simulator(make_config("cylinder10", placement="identity"))
+    states = [sim.init(1) for sim in (noisy, exact)]
+    for sim, state in zip((noisy, exact), states):
+        set_robot(sim, state, 1, "PL")
+    events = [[(0, 1)]] + [[]] * 40
+    for k, evs in enumerate(events):
+        for sim, state in zip((noisy, exact), states):
+            draws = hand_draws(sim, evs)
+            if sim is noisy:
+                draws = _with_fix(sim, draws, [0.07] + [0.0] * 9)
+            sim.apply(state, no_switch(sim), draws)
+        assert float(states[0].err[0, 0] - states[1].err[0, 0]) == pytest.approx(0.07, abs=1e-6)
+        assert torch.equal(states[0].err[0, 2:], states[1].err[0, 2:])
+
+
+def test_a_noisy_config_refuses_draws_without_residuals_and_changes_nothing():
+    sim = _noisy()
+    state = sim.init(1)
+    set_robot(sim, state, 1, "PL")
+    before = {f: getattr(state, f).clone() for f in ("mode", "err", "t")}
+    with pytest.raises(ValueError, match="fix_noise > 0"):
+        sim.apply(state, no_switch(sim), hand_draws(sim, [(0, 1)]))
+    for f, value in before.items():
+        assert torch.equal(getattr(state, f), value)
+
+
+def test_perfect_fixes_draw_and_step_exactly_as_before():
+    # fix_noise=0 draws no residual, so the generator, the draws and the states are the
+    # same as a config that never heard of it; 0.5 draws the residuals after the rest
+    plain = Simulator(make_config("meanfield", T=50.0, initial_pl=3))
+    zero = Simulator(make_config("meanfield", T=50.0, initial_pl=3, fix_noise=0.0))
+    noisy = Simulator(make_config("meanfield", T=50.0, initial_pl=3, fix_noise=0.5))
+    first = [sim.draw(sim.init(4), torch.Generator().manual_seed(5)) for sim in (plain, noisy)]
+    assert first[0].fix is None and first[1].fix.shape == (4, 30)
+    for name in ("loss", "pd_steps", "ev_a", "ev_b", "ev_valid"):
+        assert torch.equal(getattr(first[0], name), getattr(first[1], name)), name
+    gens = [torch.Generator().manual_seed(5) for _ in range(2)]
+    states = [sim.init(4) for sim in (plain, zero)]
+    for _ in range(200):
+        for sim, state, gen in zip((plain, zero), states, gens):
+            draws = sim.draw(state, gen)
+            assert draws.fix is None
+            sim.apply(state, no_switch(sim, 4), draws)
+    assert_same_state(states[0], states[1])
+    assert torch.equal(gens[0].get_state(), gens[1].get_state())
+
+
+def test_fix_residuals_are_half_normal_of_scale_fix_noise_dp0():
+    sim = Simulator(make_config("paper_abm", T=2.0, N=3, dp0=[1.0, 2.0, 0.5], fix_noise=0.3))
+    state = sim.init(2000)
+    fix = sim.draw(state, torch.Generator().manual_seed(2)).fix
+    for i, dp0 in enumerate((1.0, 2.0, 0.5)):
+        res = stats.kstest(fix[:, i].numpy(), stats.halfnorm(scale=0.3 * dp0).cdf)
+        assert res.pvalue > 1e-3, (i, res)
+
+
+def test_fixed_modes_under_noisy_fixes_follow_eq_2_at_the_reduced_correction_rate():
+    # meanfield (basic collaboration, memoryless loss): a fix succeeds with probability
+    # q = P(residual <= err_thresh), so the corrections come at q k and eq. (2) holds with
+    # q r_int. Without that factor the prediction would be 0.231 against q's 0.177.
+    n_pl, B, noise = 8, 64, 0.5
+    cfg = make_config("meanfield", T=600.0, initial_pl=n_pl, fix_noise=noise)
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(3)
+    keep = no_switch(sim, B)
+    nl = torch.stack([(sim.step(state, keep, gen).code == 0).double().mean(dim=1)
+                      for _ in range(cfg.n_steps)])
+    runs = nl[round(300 / cfg.dt):].mean(dim=0).numpy()  # the last 300 s
+    q = analytic.fix_success_probability(noise, cfg.gamma_thresh)
+    expected = float(analytic.fixed_mode_productivity(cfg.N, n_pl, cfg.r_L, q * cfg.r_int))
+    sem = runs.std(ddof=1) / math.sqrt(B)
+    assert abs(runs.mean() - expected) < 5 * sem + 0.005, (runs.mean(), expected)
+    assert float(analytic.fix_success_probability(0.0, cfg.gamma_thresh)) == 1.0
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, 100.5, True, "0.1", None])
+def test_bad_fix_noise_is_rejected_naming_the_field(bad):
+    with pytest.raises(ValueError, match=r"fix_noise=.* out of range: must be a finite float in \[0, 100\]"):
+        make_config("meanfield", fix_noise=bad)
+
+
+def test_torchrl_env_with_noisy_fixes_passes_check_env_specs():
+    check_env_specs(SacrificeEnv(batch_size=3, preset="paper_abm", T=0.5, fix_noise=0.3), seed=0)
