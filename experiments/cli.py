@@ -1,5 +1,5 @@
 """The ``sacrifice`` command line: ``analytic``, ``evaluate``, ``sweep``, ``compare``,
-``reproduce``, ``train``. Every subcommand has ``--help``; ``analytic``, ``evaluate``,
+``benchmark``, ``reproduce``, ``train``. Every subcommand has ``--help``; ``analytic``, ``evaluate``,
 ``sweep`` and ``compare`` print JSON with ``--json``.
 
 Config overrides are given as ``--set FIELD=VALUE`` (repeatable), e.g.
@@ -245,6 +245,64 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_benchmark(args) -> int:
+    from sacrifice_env.tasks import TASKS, task
+
+    from .benchmark import (REFERENCE_POLICIES, print_rows, reference_rows, references,
+                            score_policy)
+
+    try:
+        tasks = [task(name) for name in (args.tasks or TASKS)]
+    except ValueError as err:
+        args.parser.error(f"--tasks: {err}")
+    if args.list:
+        for t in tasks:
+            opt = t.optimum()
+            ref = "none" if opt is None else f"{opt.value:.4f} ({opt.what})"
+            print(f"{t.name:24s} {t.preset:10s} {t.metric:8s} {t.runs} runs, seed {t.seed}; "
+                  f"{t.description}; optimum {ref}")
+        return 0
+    files = [p for p in args.policy if p.endswith(".pt")]
+    if files and len(files) != len(args.policy):
+        args.parser.error("--policy takes one baseline name or policy files (.pt), not both")
+    if not files and (len(args.policy) != 1 or args.policy[0] not in REFERENCE_POLICIES):
+        args.parser.error(f"--policy {' '.join(args.policy)!r} unknown: use one of "
+                          f"{list(REFERENCE_POLICIES)} or trained policy files (.pt)")
+    policies = []
+    if files:
+        from train.policy import LearnedPolicy
+
+        for f in files:
+            try:
+                policies.append(LearnedPolicy(f))
+            except (OSError, ValueError) as err:
+                args.parser.error(f"--policy {f}: {err}")
+    try:
+        refs = references(tasks, args.references, progress=not args.json)
+    except RuntimeError as err:
+        print(f"sacrifice benchmark: {err}", file=sys.stderr)
+        return 1
+    if files:
+        label = Path(files[0]).stem
+        label = label.rsplit("_seed", 1)[0] if len(files) > 1 else label
+        rows = score_policy(label, policies, tasks, refs, progress=not args.json)
+    else:
+        rows = reference_rows(tasks, refs, args.policy[0])
+    if args.out and args.out.endswith(".json"):
+        # strict JSON: a score that does not apply is null, not NaN
+        plain = [{k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+                 for r in rows]
+        write_atomic(args.out, json.dumps({"command": "sacrifice " + " ".join(
+            shlex.quote(a) for a in args.argv), "commit": commit(), "rows": plain}, indent=1) + "\n")
+        if args.json:
+            print(json.dumps(plain, indent=1))
+            return 0
+    elif _write_rows(args, rows):
+        return 0
+    print_rows(rows)
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import STEPS, StepsError, reproduce
 
@@ -320,6 +378,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     # listed for --help; main() hands "train ..." to train.mappo's own parser
+    p = sub.add_parser("benchmark", help="score a policy on every task of the suite "
+                                         "(the paper's settings and the scenarios beyond it)")
+    p.add_argument("--policy", nargs="+", default=["adaptive"], metavar="P",
+                   help="a reference baseline (optimal_fixed, best_fixed_sim, individual, "
+                        "adaptive, feedback) or trained policy files (.pt; several are one "
+                        "policy's training seeds, pooled); default adaptive")
+    p.add_argument("--tasks", nargs="+", metavar="TASK",
+                   help="only these tasks (default all; --list shows them)")
+    p.add_argument("--list", action="store_true", help="list the tasks and their protocols")
+    p.add_argument("--references", default="results/benchmark_references.csv",
+                   help="the references' CSV, computed into it where missing "
+                        "(default %(default)s)")
+    p.add_argument("--out", help="write the rows: a .json file, else CSV")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_benchmark)
+
     sub.add_parser("train", help="MAPPO / IPPO training (sacrifice train --help)", add_help=False)
 
     p = sub.add_parser("hardware", help="paper section 6 on the cylinder: formation and ten walkers")
@@ -337,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
     p.add_argument("--steps", nargs="+", choices=("fig4", "certified", "fig5", "compare",
-                                                  "hardware", "learned"),
+                                                  "hardware", "learned", "benchmark"),
                    help="rebuild only these steps (default all); the others' files stay")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run the learned-policy evaluation's points as Ray tasks: auto, "

@@ -12,6 +12,9 @@
   ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
+- The task suite beyond the paper (``sacrifice benchmark``; not with ``--quick``): every
+  baseline and the learned generalist on every task, ``benchmark.csv``, ``benchmark.png``,
+  from the references in ``benchmark_references.csv`` (computed where missing).
 - ``README.md``: what each figure shows and the paper-vs-project table, with numbers.
 """
 
@@ -433,6 +436,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "time series, trajectories and interaction networks of recorded runs |",
         "| `policies/cylinder10/` | MAPPO trained on `cylinder10` (`python -m train.sweep --preset "
         "cylinder10`) |",
+        "| `benchmark.csv`, `benchmark.png`, `benchmark_references.csv` | the task suite beyond "
+        "the paper (`sacrifice benchmark`): every baseline and the learned generalist on every "
+        "task, raw and normalised; the references each task is scored against |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -467,12 +473,16 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     from .hardware import readme_section as hardware_section
 
     lines += [""] + hardware_section(out)
+    if (out / "benchmark.csv").exists():  # not made by --quick
+        from .benchmark import readme_section as benchmark_section
+
+        lines += [""] + benchmark_section(out)
     lines += ["", f"Built at commit {commit()}; timings on the machine that built it: "
               + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + "."]
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
-STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned")
+STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "benchmark")
 
 
 class StepsError(ValueError):
@@ -533,6 +543,14 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         learned(out, ray=ray)
         done("learned policies", start)
+    if "benchmark" in steps and not quick:
+        # its references (a feedback search per task) take tens of minutes: --quick, a
+        # smoke test, leaves it out; tests/test_benchmark.py runs it on tiny tasks
+        from .benchmark import build
+
+        start = time.perf_counter()
+        build(out)
+        done("task suite", start)
     try:
         write_readme(out, timings)
     except FileNotFoundError as err:

@@ -344,7 +344,8 @@ class Simulator:
             s.pd_needed = torch.where(to_pd, draws.pd_steps, s.pd_needed)
             s.err.masked_fill_(to_dr, 0.0)
             s.age.masked_fill_(to_dr, 0)
-            s.residual.masked_fill_(to_dr, 0.0)
+            if self._fix_sigma is not None:
+                s.residual.masked_fill_(to_dr, 0.0)
 
         # 2. error growth of dead reckoners
         dr = s.mode == DR

@@ -1,0 +1,324 @@
+"""``sacrifice benchmark``: score a policy on every task of the suite (issue #14).
+
+    sacrifice benchmark --policy adaptive
+    sacrifice benchmark --policy results/policies/mappo_meanfield_general_seed*.pt --out b.csv
+
+Each task of :data:`sacrifice_env.tasks.TASKS` fixes a config and a protocol (runs, seed,
+measure). A policy's raw score is its mean productivity on that measure; its normalised
+score is 0 at the paper's adaptive rule and 1 at the task's best reference: the best of
+the simulated baselines and, where the mean-field closed forms hold exactly, the analytic
+optimum. A bound that no strategy reaches (changing regimes) is reported beside it, never
+used to normalise.
+
+The references (every baseline on every task, the feedback rule searched per task on its
+own seeds) are computed once and kept in ``results/benchmark_references.csv``; a task whose
+protocol changed is computed again. Trained policy files (several: the training seeds of
+one policy, pooled) are scored on the tasks with their robot count; the others are
+reported as not applicable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sacrifice_env.evaluate import Summary, evaluate
+from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
+from sacrifice_env.tasks import TASKS, Task
+
+# the simulated baselines of every task, in table order; "adaptive" is the 0 of the scale
+REFERENCE_POLICIES = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
+REFERENCES = "results/benchmark_references.csv"
+SEARCH_SEED = 1000  # the references' searches: never the tasks' evaluation seed
+FIXED_SEARCH_RUNS = 16
+# a tiny grid for --quick: two switching rates, three thresholds
+QUICK_SEARCH = dict(switch_rates=(1.0, 4.0), counts=(0.5, 2.0, 8.0), runs=1, top=2,
+                    confirm_runs=2)
+
+
+def fingerprint(task: Task) -> str:
+    """A short hash of everything that decides a task's scores (its config and protocol):
+    references made for another protocol are not reused."""
+    text = json.dumps([repr(task.config), task.metric, task.runs, task.seed])
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def measure(policy, task: Task, runs: int | None = None) -> np.ndarray:
+    """Per-run values of the task's measure under ``policy``."""
+    res = evaluate(policy, task.config, runs or task.runs, seed=task.seed)
+    return res.steady if task.metric == "steady" else res.episode
+
+
+def best_fixed(task: Task, runs: int = FIXED_SEARCH_RUNS) -> int:
+    """The N_PL (0..N) whose fixed configuration scores best on the task's measure,
+    ``runs`` runs each on the search seed."""
+    import torch
+
+    from baselines import FixedModes
+
+    cfg = task.config
+    counts = torch.arange(cfg.N + 1).repeat_interleave(runs)
+    initial = torch.arange(cfg.N).view(1, -1) < counts.view(-1, 1)
+    res = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial)
+    value = res.steady if task.metric == "steady" else res.episode
+    return int(torch.as_tensor(value).view(cfg.N + 1, runs).mean(dim=1).argmax())
+
+
+def feedback_rule(task: Task, quick: bool = False, search_cache: str | None = None):
+    """The feedback rule searched on the task (seed ``SEARCH_SEED``, the task's measure).
+    The paper's tasks reuse the learned tables' searches (``search_cache``) when they hold
+    their config."""
+    from baselines.feedback import search
+
+    from .learned import FEEDBACK_SEARCH, feedback_policy
+
+    cfg = task.config
+    if quick:
+        return search(cfg, seed=SEARCH_SEED, metric=task.metric, **QUICK_SEARCH).policy
+    options = {k: v for k, v in FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"]).items()
+               if k != "metric"}
+    if task.scenario == "paper" and search_cache is not None:
+        return feedback_policy(cfg, search_cache, metric=task.metric).policy
+    return search(cfg, seed=SEARCH_SEED, metric=task.metric, **options).policy
+
+
+def baseline_policies(task: Task, quick: bool = False, search_cache: str | None = None) -> dict:
+    """Every reference policy of a task, with its parameters as text."""
+    from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
+    from baselines.adaptive import PAPER_ALPHA
+
+    from .learned import feedback_parameters
+
+    alpha = PAPER_ALPHA[task.preset]
+    n_best = best_fixed(task, runs=2 if quick else FIXED_SEARCH_RUNS)
+    feedback = feedback_rule(task, quick, search_cache)
+    return {
+        "optimal_fixed": (OptimalFixed(), f"n_pl={OptimalFixed().initial_pl(task.config)}"),
+        "best_fixed_sim": (FixedModes(n_best), f"n_pl={n_best}"),
+        "individual": (IndividualSwitching(), ""),
+        "adaptive": (AdaptiveSwitching(alpha=alpha, rate="all"), f"alpha={alpha:g}"),
+        "feedback": (feedback, feedback_parameters(feedback)),
+    }
+
+
+def task_references(name: str, path: str, quick: bool, search_cache: str | None,
+                    tasks: dict | None = None) -> list[dict]:
+    """Every reference policy on one task, written into the references CSV at ``path`` as
+    soon as it is done (one writer at a time): a worker's whole job."""
+    import torch
+
+    torch.set_num_threads(1)
+    task = (tasks or TASKS)[name]
+    runs = 2 if quick else task.runs
+    rows = []
+    for policy_name, (policy, parameters) in baseline_policies(task, quick, search_cache).items():
+        s = Summary.of(measure(policy, task, runs))
+        rows.append({"task": task.name, "policy": policy_name, "score": s.mean, "ci95": s.ci95,
+                     "runs": runs, "parameters": parameters, "fingerprint": fingerprint(task),
+                     "quick": quick})
+    _merge(Path(path), rows)
+    return rows
+
+
+def _merge(path: Path, rows: list[dict]) -> None:
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        names = {r["task"] for r in rows}
+        kept = [r for r in (read_csv(path) if path.exists() else []) if r["task"] not in names]
+        merged = sorted(kept + [{k: str(v) for k, v in r.items()} for r in rows],
+                        key=lambda r: (r["task"], REFERENCE_POLICIES.index(r["policy"])))
+        prov = (f"sacrifice benchmark: the references of the task suite, every baseline on "
+                f"every task, each task's own protocol; searches on seed {SEARCH_SEED}; "
+                f"commit {commit()}")
+        write_atomic(path, csv_text(merged, prov))
+    path.with_suffix(".lock").unlink(missing_ok=True)
+
+
+def references(tasks: Sequence[Task], path: str | Path = REFERENCES, quick: bool = False,
+               workers: int | None = None, search_cache: str | None = None,
+               progress: bool = True) -> dict[str, dict[str, dict]]:
+    """The references of ``tasks``, by task and policy: read from ``path`` where its rows
+    were made for the task's current protocol, computed (and added to it) otherwise."""
+    from sacrifice_env.points import report
+    from sacrifice_env.points import run as run_points
+
+    path = Path(path)
+    known = _read(path)
+    todo = [t for t in tasks if not _complete(known.get(t.name, {}), t, quick)]
+    if todo:
+        registry = None if all(TASKS.get(t.name) == t for t in todo) else {t.name: t for t in todo}
+        points = [(t.name, str(path.resolve()), quick, search_cache, registry) for t in todo]
+        outcomes = run_points(task_references, points, workers=workers or os.cpu_count() or 1,
+                              desc="benchmark references", progress=progress)
+        if report(outcomes, "reference task"):
+            raise RuntimeError("benchmark references: some tasks failed (above)")
+        known = _read(path)
+    return {t.name: known[t.name] for t in tasks}
+
+
+def _read(path: Path) -> dict[str, dict[str, dict]]:
+    out: dict[str, dict[str, dict]] = {}
+    for row in read_csv(path) if path.exists() else []:
+        out.setdefault(row["task"], {})[row["policy"]] = row
+    return out
+
+
+def _complete(rows: dict[str, dict], task: Task, quick: bool) -> bool:
+    return set(rows) == set(REFERENCE_POLICIES) and all(
+        r["fingerprint"] == fingerprint(task) and (quick or r["quick"] == "False")
+        for r in rows.values())
+
+
+def normalise(task: Task, refs: dict[str, dict], score: float) -> dict:
+    """A raw score against the task's references: the scale's ends and where it falls."""
+    zero = float(refs["adaptive"]["score"])
+    best_name = max(REFERENCE_POLICIES, key=lambda p: float(refs[p]["score"]))
+    best = float(refs[best_name]["score"])
+    opt = task.optimum()
+    if opt is not None and opt.exact and opt.value > best:
+        best_name, best = "optimum", opt.value
+    span = best - zero
+    return {"adaptive": zero, "best_reference": best_name, "best_reference_score": best,
+            "optimum": math.nan if opt is None else opt.value,
+            "optimum_exact": "" if opt is None else opt.exact,
+            "normalised": (score - zero) / span if span > 1e-9 else math.nan,
+            "to_optimum": math.nan if opt is None else score / opt.value}
+
+
+def score_policy(label: str, policies: Sequence, tasks: Sequence[Task],
+                 refs: dict[str, dict[str, dict]], progress: bool = True) -> list[dict]:
+    """One row per task for ``policies`` (one, or the training seeds of one policy, whose
+    runs are pooled); a task whose robot count a policy does not have is not applicable."""
+    from tqdm import tqdm
+
+    rows = []
+    for task in tqdm(tasks, desc=label, disable=not progress):
+        base = {"task": task.name, "scenario": task.scenario, "metric": task.metric,
+                "policy": label}
+        try:
+            per_seed = [measure(p, task) for p in policies]
+        except ValueError as err:  # a learned policy for another N
+            rows.append({**base, "score": math.nan, "ci95": math.nan, "runs": 0,
+                         "seed_means": "", "note": f"not applicable: {err}",
+                         **normalise(task, refs[task.name], math.nan)})
+            continue
+        pooled = Summary.of(np.concatenate(per_seed))
+        rows.append({**base, "score": pooled.mean, "ci95": pooled.ci95,
+                     "runs": sum(len(s) for s in per_seed),
+                     "seed_means": " ".join(f"{np.mean(s):.4f}" for s in per_seed), "note": "",
+                     **normalise(task, refs[task.name], pooled.mean)})
+    return rows
+
+
+def reference_rows(tasks: Sequence[Task], refs: dict[str, dict[str, dict]],
+                   policy: str) -> list[dict]:
+    """The rows of a reference policy, read from the references."""
+    rows = []
+    for task in tasks:
+        r = refs[task.name][policy]
+        rows.append({"task": task.name, "scenario": task.scenario, "metric": task.metric,
+                     "policy": policy, "score": float(r["score"]), "ci95": float(r["ci95"]),
+                     "runs": int(r["runs"]), "seed_means": "", "note": r["parameters"],
+                     **normalise(task, refs[task.name], float(r["score"]))})
+    return rows
+
+
+def print_rows(rows: list[dict]) -> None:
+    print(f"{'task':24s} {'measure':8s} {'score':>15s} {'adaptive':>9s} {'best reference':>25s} "
+          f"{'normalised':>10s}")
+    for r in rows:
+        score = "n/a" if math.isnan(r["score"]) else f"{r['score']:.4f} ± {r['ci95']:.4f}"
+        best = f"{r['best_reference']} {r['best_reference_score']:.4f}"
+        norm = "n/a" if math.isnan(r["normalised"]) else f"{r['normalised']:.3f}"
+        print(f"{r['task']:24s} {r['metric']:8s} {score:>15s} {r['adaptive']:9.4f} "
+              f"{best:>25s} {norm:>10s}")
+
+
+# --- the results' table and figure (sacrifice reproduce --steps benchmark) -----------------
+GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
+
+
+def build(out: Path, quick: bool = False, workers: int | None = None) -> list[dict]:
+    """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
+    ``benchmark.png`` (the references in ``benchmark_references.csv``)."""
+    from train.policy import LearnedPolicy
+
+    tasks = list(TASKS.values())
+    refs = references(tasks, out / "benchmark_references.csv", quick=quick, workers=workers,
+                      search_cache=str((out / "feedback_search.csv").resolve()))
+    rows = [row for p in REFERENCE_POLICIES for row in reference_rows(tasks, refs, p)]
+    files = sorted((out / "policies").glob(GENERALIST_GLOB))
+    if files:
+        rows += score_policy("generalist", [LearnedPolicy(f) for f in files], tasks, refs)
+    prov = (f"sacrifice reproduce --steps benchmark: every task of sacrifice_env.tasks, "
+            f"{'quick: 2 runs a reference' if quick else 'each task its own runs and seed'}; "
+            f"generalist = {len(files)} training seeds pooled; commit {commit()}")
+    write_atomic(out / "benchmark.csv", csv_text(rows, prov))
+    _figure(out, rows, tasks)
+    return rows
+
+
+def _figure(out: Path, rows: list[dict], tasks: Sequence[Task]) -> None:
+    from .reproduce import _plt
+
+    plt = _plt()
+    policies = [p for p in (*REFERENCE_POLICIES, "generalist") if any(r["policy"] == p for r in rows)]
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    width = 0.8 / len(policies)
+    for i, p in enumerate(policies):
+        values = [next((r["normalised"] for r in rows if r["policy"] == p and r["task"] == t.name),
+                       math.nan) for t in tasks]
+        ax.bar(np.arange(len(tasks)) + (i - (len(policies) - 1) / 2) * width,
+               np.clip(np.nan_to_num(values, nan=0.0), -2, None), width, label=p)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.axhline(1, color="k", lw=0.8, ls="--")
+    ax.set_xticks(np.arange(len(tasks)), [t.name for t in tasks], rotation=25, ha="right")
+    ax.set_ylabel("normalised score (0 = adaptive rule, 1 = best reference)")
+    ax.set_ylim(-2.05, 1.3)
+    ax.legend(ncol=len(policies), fontsize=8, loc="lower left")
+    ax.set_title("The task suite: every baseline and the learned generalist (below -2 drawn at -2)")
+    save_figure(fig, out / "benchmark.png")
+    plt.close(fig)
+
+
+def readme_section(out: Path) -> list[str]:
+    """The "Beyond the paper" part of results/README.md, from ``benchmark.csv``."""
+    rows = read_csv(out / "benchmark.csv")
+    tasks = [t for t in TASKS.values() if any(r["task"] == t.name for r in rows)]
+    policies = [p for p in (*REFERENCE_POLICIES, "generalist") if any(r["policy"] == p for r in rows)]
+    lines = [
+        "## Beyond the paper: the task suite (`sacrifice benchmark`)",
+        "",
+        "Raw score (mean productivity on the task's measure, each task's own runs and seed "
+        f"{TASKS[tasks[0].name].seed if tasks else ''}) and, in brackets, the normalised score: 0 at the "
+        "paper's adaptive rule, 1 at the task's best reference (the best baseline, or the "
+        "analytic optimum where it holds exactly). `benchmark.csv` has every number, "
+        "`benchmark.png` draws the normalised scores, `sacrifice benchmark --policy P` scores "
+        "any policy the same way.",
+        "",
+        "| task | measure | optimum | " + " | ".join(policies) + " |",
+        "|---|---|---|" + "---|" * len(policies),
+    ]
+    for t in tasks:
+        cells = []
+        for p in policies:
+            r = next((r for r in rows if r["task"] == t.name and r["policy"] == p), None)
+            if r is None or r["score"] == "nan":
+                cells.append("n/a")
+                continue
+            norm = "" if r["normalised"] == "nan" else f" ({float(r['normalised']):.2f})"
+            cells.append(f"{float(r['score']):.4f}{norm}")
+        opt = t.optimum()
+        optimum = "—" if opt is None else f"{opt.value:.4f}" + ("" if opt.exact else " (bound)")
+        lines.append(f"| `{t.name}` | {t.metric} | {optimum} | " + " | ".join(cells) + " |")
+    lines += ["", "Tasks: " + "; ".join(f"`{t.name}`: {t.description}" for t in tasks) + "."]
+    return lines

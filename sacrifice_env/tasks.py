@@ -1,0 +1,117 @@
+"""The task suite: the paper's settings and the scenarios beyond it, each with a fixed
+evaluation protocol (issue #14).
+
+A :class:`Task` names a config (a preset and its overrides) and how a policy is scored on
+it: how many runs, from which seed, on which measure (``steady``: the mean productivity
+<Pi/N> over the last half of the episode, the mean-field comparison; ``episode``: over the
+whole episode from the paper's start, where the start or the changes are the point). Every
+run starts from the paper's start (all DR, zero error). ``sacrifice benchmark`` scores a
+policy on every task of :data:`TASKS` and normalises each score between the paper's
+adaptive rule (0) and the task's best reference (1); see :mod:`experiments.benchmark`.
+
+A task's analytic reference (:meth:`Task.optimum`) is the mean-field optimum where the
+closed forms hold for its config: ``exact`` when it is a steady state some strategy
+reaches, not exact when it only bounds what any strategy can reach (changing regimes,
+whose transients it skips). The ABM and spatial tasks have none: the mean-field model
+does not describe them, and their best simulated baseline is the reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from . import analytic
+from .config import SwarmConfig, make_config
+
+METRICS = ("steady", "episode")
+EVAL_SEED = 2027  # the suite's own seed: never a training, search or results seed
+EVAL_RUNS = 64
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A task's analytic reference: its value and whether it is reachable (``exact``) or
+    only an upper bound."""
+
+    value: float
+    exact: bool
+    what: str
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of the suite: a config and its evaluation protocol."""
+
+    name: str
+    scenario: str
+    preset: str
+    fields: dict = field(default_factory=dict)
+    metric: str = "steady"
+    runs: int = EVAL_RUNS
+    seed: int = EVAL_SEED
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.metric not in METRICS:
+            raise ValueError(f"metric={self.metric!r} unknown; valid values: {list(METRICS)}")
+        self.config  # a task whose config is invalid fails when it is defined
+
+    @property
+    def config(self) -> SwarmConfig:
+        return make_config(self.preset, **self.fields)
+
+    def optimum(self) -> Reference | None:
+        """The mean-field reference of this task's config, or None where none applies."""
+        c = self.config
+        meanfield = (c.loss == "poisson" and c.interactions == "poisson"
+                     and c.collaboration == "basic")
+        if not meanfield:
+            return None
+        q = float(analytic.fix_success_probability(c.fix_noise, c.gamma_thresh))
+        if c.r_int_schedule is not None:
+            start = c.T / 2 if self.metric == "steady" else 0.0
+            pieces = [(q * rate, seconds) for rate, seconds in c.r_int_pieces(start)]
+            value = analytic.piecewise_optimum(c.N, c.r_L, c.tau_p, pieces)
+            return Reference(value, False, "each regime's analytic optimum, weighted by its "
+                                           "duration (no transients: a bound)")
+        value = float(analytic.analytic_optimum(c.N, c.r_L, q * c.r_int, c.tau_p).productivity)
+        what = "analytic optimum" if q == 1.0 else "analytic optimum at q r_int (noisy fixes)"
+        return Reference(value, True, what)
+
+
+_REGIMES_MF = ((0, 0.3), (500, 10.0), (1000, 0.3), (1500, 10.0))
+_REGIMES_ABM = ((0, 3.0), (50, 30.0), (100, 3.0), (150, 30.0))
+
+TASKS: dict[str, Task] = {t.name: t for t in (
+    # the paper's settings
+    Task("paper.meanfield_r0.3", "paper", "meanfield", dict(r_int=0.3),
+         description="Fig. 4's parameters below the crossover: individual switching is best"),
+    Task("paper.meanfield_r1", "paper", "meanfield", dict(r_int=1.0),
+         description="Fig. 4's parameters at the crossover"),
+    Task("paper.meanfield_r3", "paper", "meanfield", dict(r_int=3.0),
+         description="Fig. 4's parameters above the crossover: a pool of PLs is best"),
+    Task("paper.abm_r10", "paper", "paper_abm",
+         description="section 5's agent-based model at its default r_int = 10/s"),
+    Task("paper.cylinder10", "paper", "cylinder10", metric="episode",
+         description="section 6.2: ten walkers on the cylinder, scored on the whole episode"),
+    # changing interaction regimes: r_int alternates between a sparse and a dense regime,
+    # each lasting 5 tau_p (meanfield) or 5 tau_p (paper_abm), scored on the whole episode
+    Task("regimes.meanfield", "regimes", "meanfield",
+         dict(T=2000.0, r_int_schedule=_REGIMES_MF), metric="episode",
+         description="r_int 0.3 <-> 10/s every 500 s (5 tau_p), T = 2000 s"),
+    Task("regimes.abm", "regimes", "paper_abm", dict(r_int_schedule=_REGIMES_ABM),
+         metric="episode", description="r_int 3 <-> 30/s every 50 s (5 tau_p), T = 200 s"),
+    # noisy fixes: a correction leaves a half-normal residual error
+    Task("noisy_fixes.meanfield", "noisy_fixes", "meanfield", dict(r_int=1.0, fix_noise=0.5),
+         description="residual scale 0.5 dp0: 31% of fixes leave the robot lost"),
+    Task("noisy_fixes.abm", "noisy_fixes", "paper_abm", dict(fix_noise=0.3),
+         description="residual scale 0.3 dp0: a fixed robot is lost sooner"),
+)}
+"""Every task of the suite, by name."""
+
+
+def task(name: str) -> Task:
+    """The task called ``name``; a ``ValueError`` lists the valid names."""
+    if name not in TASKS:
+        raise ValueError(f"task {name!r} unknown; valid tasks: {sorted(TASKS)}")
+    return TASKS[name]

@@ -1,0 +1,178 @@
+"""The task suite and ``sacrifice benchmark`` (issue #14): the tasks' protocols and
+references, the cache of references, the normalised score and the command line."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from baselines import IndividualSwitching
+from experiments import benchmark
+from experiments.cli import main
+from sacrifice_env import analytic, make_config
+from sacrifice_env.outputs import csv_text, read_csv
+from sacrifice_env.tasks import TASKS, Task, task
+
+TINY = (
+    Task("tiny.meanfield", "paper", "meanfield", dict(N=6, T=40.0, r_int=1.0), runs=3),
+    Task("tiny.regimes", "regimes", "meanfield",
+         dict(N=6, T=40.0, r_int_schedule=((0, 0.3), (20.0, 10.0))), metric="episode", runs=3),
+)
+
+
+def test_every_task_has_a_valid_config_and_its_own_seed():
+    assert len(TASKS) == len({t.name for t in TASKS.values()})
+    for t in TASKS.values():
+        cfg = t.config
+        assert cfg.initial_state == "paper" and cfg.r_int_range is None
+        # never the results' evaluation seed (7) or the searches' (1000, 1001)
+        assert t.seed not in (7, 1000, 1001) and t.runs >= 32
+    assert {t.scenario for t in TASKS.values()} >= {"paper", "regimes", "noisy_fixes"}
+
+
+def test_task_references_follow_the_closed_forms_where_they_hold():
+    mf = task("paper.meanfield_r1").optimum()
+    assert mf.exact and mf.value == pytest.approx(
+        float(analytic.analytic_optimum(30, 0.04, 1.0, 100.0).productivity))
+    noisy = task("noisy_fixes.meanfield").optimum()
+    q = float(analytic.fix_success_probability(0.5, 0.4))
+    assert noisy.exact and noisy.value == pytest.approx(
+        float(analytic.analytic_optimum(30, 0.04, q * 1.0, 100.0).productivity))
+    assert noisy.value < mf.value
+    regimes = task("regimes.meanfield").optimum()
+    low, high = (float(analytic.analytic_optimum(30, 0.04, r, 100.0).productivity)
+                 for r in (0.3, 10.0))
+    assert not regimes.exact and regimes.value == pytest.approx((low + high) / 2)
+    for name in ("paper.abm_r10", "paper.cylinder10", "regimes.abm", "noisy_fixes.abm"):
+        assert task(name).optimum() is None  # the mean-field model does not describe them
+
+
+def test_a_bad_task_is_refused_when_defined():
+    with pytest.raises(ValueError, match="metric='best' unknown"):
+        Task("x", "paper", "meanfield", metric="best")
+    with pytest.raises(ValueError, match="fix_noise=-1"):
+        Task("x", "noisy_fixes", "meanfield", dict(fix_noise=-1))
+    with pytest.raises(ValueError, match="task 'nope' unknown; valid tasks"):
+        task("nope")
+
+
+@pytest.fixture
+def tiny_references(tmp_path):
+    path = tmp_path / "refs.csv"
+    refs = benchmark.references(TINY, path, quick=True, workers=1, progress=False)
+    return path, refs
+
+
+def test_references_cover_every_baseline_and_are_kept(tiny_references, monkeypatch):
+    path, refs = tiny_references
+    assert set(refs) == {t.name for t in TINY}
+    for rows in refs.values():
+        assert set(rows) == set(benchmark.REFERENCE_POLICIES)
+        for r in rows.values():
+            assert 0.0 <= float(r["score"]) <= 1.0 and int(r["runs"]) == 2
+    assert read_csv(path)[0]["fingerprint"] == benchmark.fingerprint(TINY[0])
+
+    # a second call reads them back: nothing is computed
+    def fail(*args, **kwargs):
+        raise AssertionError("computed again")
+
+    monkeypatch.setattr(benchmark, "task_references", fail)
+    assert benchmark.references(TINY, path, quick=True, workers=1, progress=False) == refs
+    # a quick reference does not stand in for a full one
+    rows = refs[TINY[0].name]
+    assert benchmark._complete(rows, TINY[0], quick=True)
+    assert not benchmark._complete(rows, TINY[0], quick=False)
+
+
+def test_a_changed_protocol_computes_its_references_again(tiny_references):
+    path, refs = tiny_references
+    changed = Task("tiny.meanfield", "paper", "meanfield", dict(N=6, T=40.0, r_int=1.0), runs=4)
+    assert benchmark.fingerprint(changed) != benchmark.fingerprint(TINY[0])
+    again = benchmark.references([changed], path, quick=True, workers=1, progress=False)
+    assert again["tiny.meanfield"]["adaptive"]["fingerprint"] == benchmark.fingerprint(changed)
+    # the other task's rows are still in the file
+    assert {r["task"] for r in read_csv(path)} == {t.name for t in TINY}
+
+
+def test_the_adaptive_rule_scores_0_and_the_best_reference_1(tiny_references):
+    _, refs = tiny_references
+    for t in TINY:
+        rows = {p: benchmark.reference_rows([t], refs, p)[0] for p in benchmark.REFERENCE_POLICIES}
+        assert rows["adaptive"]["normalised"] == 0.0
+        best = rows["adaptive"]["best_reference"]
+        if best != "optimum":
+            assert rows[best]["normalised"] == pytest.approx(1.0)
+        assert all(r["normalised"] <= 1.0 + 1e-12 for r in rows.values())
+
+
+def test_scoring_a_policy_repeats_its_reference_exactly(tiny_references):
+    # the same policy, runs and seed: the benchmark's score equals the reference's
+    _, refs = tiny_references
+    quick = [Task(t.name, t.scenario, t.preset, t.fields, t.metric, runs=2) for t in TINY]
+    rows = benchmark.score_policy("individual", [IndividualSwitching()], quick, refs,
+                                  progress=False)
+    for row, t in zip(rows, TINY):
+        assert row["score"] == pytest.approx(float(refs[t.name]["individual"]["score"]), abs=1e-12)
+        assert row["runs"] == 2 and row["note"] == ""
+
+
+def test_a_policy_for_another_robot_count_is_not_applicable(tiny_references):
+    _, refs = tiny_references
+
+    class ThirtyRobots(IndividualSwitching):
+        def reset(self, cfg, B, generator=None):
+            if cfg.N != 30:
+                raise ValueError(f"this policy was trained for N=30 robots, the config has N={cfg.N}")
+            super().reset(cfg, B, generator)
+
+    rows = benchmark.score_policy("thirty", [ThirtyRobots()], TINY, refs, progress=False)
+    assert all(math.isnan(r["score"]) and r["note"].startswith("not applicable") for r in rows)
+
+
+def test_benchmark_lists_its_tasks(capsys):
+    assert main(["benchmark", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in TASKS)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--policy", "nope"], "--policy 'nope' unknown"),
+    (["--policy", "adaptive", "a.pt"], "not both"),
+    (["--tasks", "nope"], "task 'nope' unknown"),
+    (["--policy", "missing.pt"], "--policy missing.pt"),
+])
+def test_benchmark_refuses_bad_arguments(argv, match, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["benchmark", *argv, "--references", "/nonexistent/refs.csv"])
+    assert exc.value.code == 2
+    assert match in capsys.readouterr().err
+
+
+def test_benchmark_reads_its_references_and_normalises_against_the_optimum(tmp_path, capsys):
+    t = task("paper.meanfield_r1")
+    opt = t.optimum().value
+    scores = dict(optimal_fixed=0.20, best_fixed_sim=0.21, individual=0.19, adaptive=0.15,
+                  feedback=0.23)
+    rows = [{"task": t.name, "policy": p, "score": s, "ci95": 0.01, "runs": 64,
+             "parameters": "", "fingerprint": benchmark.fingerprint(t), "quick": False}
+            for p, s in scores.items()]
+    refs = tmp_path / "refs.csv"
+    refs.write_text(csv_text(rows, "hand-made references"))
+    out = tmp_path / "b.json"
+    assert main(["benchmark", "--policy", "feedback", "--tasks", t.name, "--references",
+                 str(refs), "--out", str(out)]) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["best_reference"] == "optimum" and row["optimum_exact"] is True
+    assert row["normalised"] == pytest.approx((0.23 - 0.15) / (opt - 0.15))
+    assert row["to_optimum"] == pytest.approx(0.23 / opt)
+    assert "paper.meanfield_r1" in capsys.readouterr().out
+
+
+def test_the_suite_leaves_the_paper_presets_as_they_are():
+    for t in TASKS.values():
+        if t.scenario == "paper":
+            extra = set(t.fields) - {"r_int"}
+            assert not extra, (t.name, extra)
+            assert make_config(t.preset).fix_noise == 0.0
