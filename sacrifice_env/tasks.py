@@ -94,16 +94,18 @@ TASKS: dict[str, Task] = {t.name: t for t in (
          description="section 5's agent-based model at its default r_int = 10/s"),
     Task("paper.cylinder10", "paper", "cylinder10", metric="episode",
          description="section 6.2: ten walkers on the cylinder, scored on the whole episode"),
-    # changing interaction regimes: r_int alternates between a sparse and a dense regime,
-    # each lasting 5 tau_p (meanfield) or 5 tau_p (paper_abm), scored on the whole episode
+    # changing interaction regimes: r_int alternates between a sparse regime (individual
+    # switching is best) and a dense one (a pool of PLs), each lasting 5 tau_p; scored on
+    # the whole episode
     Task("regimes.meanfield", "regimes", "meanfield",
          dict(T=2000.0, r_int_schedule=_REGIMES_MF), metric="episode",
          description="r_int 0.3 <-> 10/s every 500 s (5 tau_p), T = 2000 s"),
     Task("regimes.abm", "regimes", "paper_abm", dict(r_int_schedule=_REGIMES_ABM),
          metric="episode", description="r_int 3 <-> 30/s every 50 s (5 tau_p), T = 200 s"),
     # noisy fixes: a correction leaves a half-normal residual error
-    Task("noisy_fixes.meanfield", "noisy_fixes", "meanfield", dict(r_int=1.0, fix_noise=0.5),
-         description="residual scale 0.5 dp0: 31% of fixes leave the robot lost"),
+    Task("noisy_fixes.meanfield", "noisy_fixes", "meanfield", dict(r_int=3.0, fix_noise=0.5),
+         description="r_int = 3/s, residual scale 0.5 dp0: 31% of fixes leave a lost robot "
+                     "lost, as if r_int were 2.1/s"),
     Task("noisy_fixes.abm", "noisy_fixes", "paper_abm", dict(fix_noise=0.3),
          description="residual scale 0.3 dp0: a fixed robot is lost sooner"),
 )}

@@ -39,8 +39,8 @@ def test_task_references_follow_the_closed_forms_where_they_hold():
     noisy = task("noisy_fixes.meanfield").optimum()
     q = float(analytic.fix_success_probability(0.5, 0.4))
     assert noisy.exact and noisy.value == pytest.approx(
-        float(analytic.analytic_optimum(30, 0.04, q * 1.0, 100.0).productivity))
-    assert noisy.value < mf.value
+        float(analytic.analytic_optimum(30, 0.04, q * 3.0, 100.0).productivity))
+    assert noisy.value < task("paper.meanfield_r3").optimum().value
     regimes = task("regimes.meanfield").optimum()
     low, high = (float(analytic.analytic_optimum(30, 0.04, r, 100.0).productivity)
                  for r in (0.3, 10.0))
