@@ -31,6 +31,9 @@ GAMMA_THRESH_RANGE = (1e-6, 1.0 - 1e-6)
 TAU_P_RANGE = (1e-6, 1e12)
 # fix_noise in units of dp0: beyond it a fix leaves gamma at 1 in float32 anyway
 FIX_NOISE_MAX = 100.0
+# estimate_bias (a log-normal sigma) and estimate_noise (in dp0): beyond 10 the estimate
+# carries nothing (exp(10 Z) overflows float32 for |Z| > 8.8)
+ESTIMATE_MAX = 10.0
 
 LOSS_MODELS = ("deterministic", "poisson", "drift")
 INTERACTION_MODELS = ("periodic", "poisson", "spatial")
@@ -111,6 +114,16 @@ class SwarmConfig:
     fix_noise * dp0, metres), in place of the error it had. The dead reckoning error then
     grows on top of it. Switching back from PL and ending PL_dagger stay exact. 0: every
     fix is perfect, as in the paper."""
+    estimate_bias: float = 0.0
+    """Estimated disorientation (beyond the paper; partial observability): each robot knows
+    its drift rate only up to a factor m = exp(estimate_bias * Z), Z standard normal, drawn
+    per robot at every reset, so it estimates its error as m |delta p| and the estimate's
+    error grows with the error itself, since the last fix. 0: m = 1."""
+    estimate_noise: float = 0.0
+    """Measurement noise of the error estimate: each step adds a normal error of this
+    standard deviation times dp0 (metres) to m |delta p|; the estimate is clipped at 0.
+    The observation's ``gamma`` and ``lost`` come from the estimate, everything else
+    (productivity, rewards, ``infos`` states, the dynamics) from the true error. 0: none."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -178,6 +191,8 @@ class SwarmConfig:
         self._check_r_int_range()
         self._check_r_int_schedule()
         _check_real(self, "fix_noise", low=0.0, high=FIX_NOISE_MAX)
+        _check_real(self, "estimate_bias", low=0.0, high=ESTIMATE_MAX)
+        _check_real(self, "estimate_noise", low=0.0, high=ESTIMATE_MAX)
         self._check_spatial()
         memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:

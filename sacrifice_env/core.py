@@ -135,6 +135,8 @@ class Simulator:
         self._code_one_hot = _CODE_ONE_HOT.to(self.device)
         self._random_start = cfg.initial_state == "random"
         self._fix_sigma = dp0 * cfg.fix_noise if cfg.fix_noise > 0 else None
+        self._estimated = cfg.estimate_bias > 0 or cfg.estimate_noise > 0
+        self._estimate_sigma = dp0 * cfg.estimate_noise if cfg.estimate_noise > 0 else None
         self._pd_fixed: dict[int, torch.Tensor] = {}
         self._slot_base: dict[int, torch.Tensor] = {}
 
@@ -178,11 +180,11 @@ class Simulator:
                 raise ValueError(
                     f"initial_pl has shape {tuple(initial_pl.shape)}: must be ({B}, {N})"
                 )
-        needs = self.cfg.r_int_range is not None or self._random_start
+        needs = (self.cfg.r_int_range is not None or self._random_start
+                 or self.cfg.estimate_bias > 0)
         if needs and generator is None:
-            raise ValueError(
-                "initial_state='random' and r_int_range draw at every reset: pass a generator"
-            )
+            raise ValueError("initial_state='random', r_int_range and estimate_bias draw at "
+                             "every reset: pass a generator")
         zeros_f = torch.zeros((B, N), dtype=torch.float32, device=dev)
         if self._spatial:
             placement = self.interaction_model.place(B, generator)
@@ -206,12 +208,18 @@ class Simulator:
             mode = torch.where(initial_pl, PL, DR)
             err.masked_fill_(initial_pl, 0.0)
             age.masked_fill_(initial_pl, 0.0)
+        drift_factor = torch.ones((B, N), dtype=torch.float32, device=dev)
+        if self.cfg.estimate_bias > 0:  # drawn last, so the other draws are as before
+            z = torch.randn((B, N), generator=generator, device=dev)
+            drift_factor = z.mul_(self.cfg.estimate_bias).exp_()
         return SwarmState(
             t=torch.zeros(B, dtype=torch.int64, device=dev),
             mode=mode,
             err=err,
             age=age,
             residual=zeros_f.clone(),
+            drift_factor=drift_factor,
+            estimate_noise=zeros_f.clone(),
             pd_elapsed=zeros_f.clone(),
             pd_needed=zeros_f.clone(),
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
@@ -296,7 +304,12 @@ class Simulator:
         if self._fix_sigma is not None:  # drawn last: a perfect-fix config draws as before
             fix = torch.randn((B, N), generator=generator, device=self.device)
             fix = fix.abs_().mul_(self._fix_sigma)
-        return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid, fix=fix)
+        estimate = None
+        if self._estimate_sigma is not None:
+            estimate = torch.randn((B, N), generator=generator, device=self.device)
+            estimate = estimate.mul_(self._estimate_sigma)
+        return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid, fix=fix,
+                     estimate=estimate)
 
     def step(
         self, state: SwarmState, switch: torch.Tensor, generator: torch.Generator,
@@ -332,6 +345,9 @@ class Simulator:
         if self._fix_sigma is not None and draws.fix is None:
             raise ValueError("this config has fix_noise > 0: the draws need a fix residual "
                              "per robot (Draws.fix), as Simulator.draw gives them")
+        if self._estimate_sigma is not None and draws.estimate is None:
+            raise ValueError("this config has estimate_noise > 0: the draws need a measurement "
+                             "noise per robot (Draws.estimate), as Simulator.draw gives them")
         s = state
         if switch.dtype != torch.bool:
             switch = switch.to(torch.bool)
@@ -380,6 +396,8 @@ class Simulator:
             s.window_sum += counts
             flat.index_copy_(0, slot, counts.to(self._window_dtype))
         s.t += 1
+        if draws.estimate is not None:  # what the robots' next observation measures
+            s.estimate_noise.copy_(draws.estimate)
 
         # 5. productivity of the new state (steps 3-4 turn no one into a DR or out of one)
         productive = dr & (s.err <= self.const.err_thresh)
@@ -457,6 +475,15 @@ class Simulator:
         """B x N disorientation gamma = 1 - exp(-|dp| / dp0)."""
         return -torch.expm1(state.err * self._neg_inv_dp0)
 
+    def estimated_error(self, state: SwarmState) -> torch.Tensor:
+        """B x N error each robot believes it has, metres: m |delta p| plus the step's
+        measurement noise, at least 0 (``estimate_bias``, ``estimate_noise``); a PL knows
+        its position, 0. Without them, the true error."""
+        if not self._estimated:
+            return state.err
+        est = torch.addcmul(state.estimate_noise, state.drift_factor, state.err).clamp_(min=0.0)
+        return est.masked_fill_(state.mode == PL, 0.0)
+
     def rates(self, state: SwarmState) -> torch.Tensor:
         """B x 2 x N windowed interaction rates (all, effective), 1/s: the count in the last
         window divided by the time the window covers so far, min(t, tau_window) (zero at
@@ -499,9 +526,17 @@ class Simulator:
         B, N = code.shape
         progress = (state.pd_elapsed * self._progress_per_step).clamp_(max=1.0)
         time_frac = (state.t.to(torch.float32) / self._n_steps).view(B, 1, 1).expand(B, N, 1)
+        features = self._code_features.index_select(0, code.view(-1)).view(B, N, 4)
+        if self._estimated:
+            # gamma and lost from the robot's estimate; its mode it knows
+            est = self.estimated_error(state)
+            gamma = -torch.expm1(est * self._neg_inv_dp0)
+            features[..., 0] = ((state.mode == DR) & (est > self.const.err_thresh)).float()
+        else:
+            gamma = self.gamma(state)
         parts = (
-            self.gamma(state).unsqueeze(2),
-            self._code_features.index_select(0, code.view(-1)).view(B, N, 4),
+            gamma.unsqueeze(2),
+            features,
             progress.unsqueeze(2),
             self.rates(state).transpose(1, 2),
             time_frac,

@@ -102,11 +102,15 @@ Arguments
 dict_observations=False, **fields)``: ``max_cycles`` or any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
-initial_pl, reward, initial_state, random_pl_max, r_int_range, r_int_schedule``, and for
+initial_pl, reward, initial_state, random_pl_max, r_int_range, r_int_schedule, fix_noise,
+estimate_bias, estimate_noise``, and for
 the spatial model ``trajectories, placement, sensor_height, sensing_range, body_radius,
 detection_rate, comm_off``) overrides the preset. ``r_int_schedule=((0, 0.3), (300, 10))``
 changes r_int during the episode (piecewise constant, well-mixed interactions only); the
-robots do not observe r_int, only its effect on their windowed rates. With
+robots do not observe r_int, only its effect on their windowed rates. ``fix_noise``
+leaves a residual error after each fix; ``estimate_bias`` and ``estimate_noise`` make the
+observation's ``gamma`` and ``lost`` an estimate of the robot's error (the infos' ``state``
+stays the truth). With
 ``placement="random"`` every ``reset`` draws a new placement of the trajectories (an angle
 about the axis and a shift along it per robot) from the env's generator.
 
@@ -123,8 +127,10 @@ Version history
   (``initial_state``, ``r_int_range``; their defaults are the old start). Then, for
   third-party trainers: ``max_cycles``, finite rate bounds (they were ``inf``), and
   ``dict_observations``, which now carries the action mask that ``infos`` held (as an
-  int8 array, which kept ``json.dumps(infos)`` from working). Then ``r_int_schedule``,
-  changing interaction regimes (default None: one rate, as before).
+  int8 array, which kept ``json.dumps(infos)`` from working). Then, beyond the paper:
+  ``r_int_schedule`` (changing interaction regimes), ``fix_noise`` (noisy fixes) and
+  ``estimate_bias`` / ``estimate_noise`` (estimated disorientation), whose defaults keep
+  every earlier scenario as it was.
 """
 
 from __future__ import annotations

@@ -59,6 +59,10 @@ class SwarmState:
     age: torch.Tensor  # (B, N) steps since the last correction (meaningful for DRs)
     # the error the last fix left (cfg.fix_noise; zero after a perfect fix or a switch to DR)
     residual: torch.Tensor  # (B, N) float32 metres
+    # estimated disorientation (cfg.estimate_bias, cfg.estimate_noise): each robot's drift
+    # factor m, drawn at reset (ones otherwise), and this step's measurement noise, metres
+    drift_factor: torch.Tensor  # (B, N) float32
+    estimate_noise: torch.Tensor  # (B, N) float32
     pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
     pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
@@ -111,6 +115,7 @@ class Draws:
     ev_b: torch.Tensor  # (B, M) int64 second robot
     ev_valid: torch.Tensor  # (B, M) bool the event happens
     fix: torch.Tensor | None = None  # (B, N) float32 residual of a fix now (cfg.fix_noise > 0)
+    estimate: torch.Tensor | None = None  # (B, N) float32 measurement noise (cfg.estimate_noise > 0)
 
     def select(self, index) -> Draws:
         """The draws of the swarms at ``index``, as if drawn for them alone."""

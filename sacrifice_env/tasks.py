@@ -67,6 +67,12 @@ class Task:
                      and c.collaboration == "basic")
         if not meanfield:
             return None
+        if c.estimate_bias > 0 or c.estimate_noise > 0:
+            # the closed forms assume robots that know when they are lost: the optimum of
+            # the truth bounds what robots acting on estimates can reach
+            value = float(analytic.analytic_optimum(c.N, c.r_L, c.r_int, c.tau_p).productivity)
+            return Reference(value, False, "the analytic optimum of robots that know their "
+                                           "error (a bound)")
         q = float(analytic.fix_success_probability(c.fix_noise, c.gamma_thresh))
         if c.r_int_schedule is not None:
             start = c.T / 2 if self.metric == "steady" else 0.0
@@ -108,6 +114,13 @@ TASKS: dict[str, Task] = {t.name: t for t in (
                      "lost, as if r_int were 2.1/s"),
     Task("noisy_fixes.abm", "noisy_fixes", "paper_abm", dict(fix_noise=0.3),
          description="residual scale 0.3 dp0: a fixed robot is lost sooner"),
+    # estimated disorientation: the robots observe a biased, noisy estimate of their error
+    Task("estimated.meanfield", "estimated", "meanfield",
+         dict(r_int=1.0, estimate_bias=0.5, estimate_noise=0.2),
+         description="drift factor exp(0.5 Z) per robot, noise 0.2 dp0 a step: lost robots "
+                     "that do not know it, and false alarms"),
+    Task("estimated.abm", "estimated", "paper_abm", dict(estimate_bias=0.3, estimate_noise=0.05),
+         description="drift factor exp(0.3 Z) per robot, noise 0.05 dp0 a step"),
 )}
 """Every task of the suite, by name."""
 

@@ -36,6 +36,7 @@ CONFIGS = {
                                     r_int_schedule=((0, 2.0), (0.5, 0.0), (1.0, 40.0))),
     "noisy_fixes": dict(preset="paper_abm", T=2.0, fix_noise=0.3),
     "noisy_fixes_spatial": dict(preset="cylinder10", T=5.0, fix_noise=0.2),
+    "estimated": dict(preset="meanfield", T=50.0, estimate_bias=0.5, estimate_noise=0.2),
     # the conventions of third-party trainers: the mask in a dict observation, the episode
     # length as PettingZoo's max_cycles
     "dict_observations": dict(preset="meanfield", N=6, T=50.0, initial_pl=2, tau_p=5.0,

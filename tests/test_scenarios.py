@@ -1,7 +1,9 @@
-"""Scenarios beyond the paper (issue #14): changing interaction regimes and noisy fixes.
+"""Scenarios beyond the paper (issue #14): changing interaction regimes, noisy fixes and
+estimated disorientation.
 
 ``r_int_schedule`` makes r_int piecewise constant over the episode; ``fix_noise`` leaves
-a residual error after every PL's correction. Their defaults leave the paper's scenarios
+a residual error after every PL's correction; ``estimate_bias`` and ``estimate_noise``
+make the robots observe an estimate of their error instead of the error. Their defaults leave the paper's scenarios
 as they were; these tests check their transitions step by step, their mean-field
 statistics against the closed forms they should still obey, their references and their
 bad input.
@@ -364,3 +366,106 @@ def test_bad_fix_noise_is_rejected_naming_the_field(bad):
 
 def test_torchrl_env_with_noisy_fixes_passes_check_env_specs():
     check_env_specs(SacrificeEnv(batch_size=3, preset="paper_abm", T=0.5, fix_noise=0.3), seed=0)
+
+
+# --- estimated disorientation ----------------------------------------------------------------
+GAMMA, LOST_COL = OBS_FIELDS.index("gamma"), OBS_FIELDS.index("lost")
+
+
+def test_the_observation_reads_the_estimate_and_the_state_the_truth():
+    sim = _noisy(loss="deterministic", fix_noise=0.0, estimate_bias=0.5)
+    state = sim.init(1, torch.Generator().manual_seed(0))
+    thr = float(sim.const.err_thresh[0])
+    for i, (mode, err, m) in enumerate([("DR", 0.3, 2.0), ("DR", 0.3, 4.0),
+                                        ("PL_dagger", 0.9, 3.0), ("PL", 0.0, 5.0)]):
+        set_robot(sim, state, i, mode, err=err * thr)
+        state.drift_factor[0, i] = m
+    obs = sim.observe(state)[0]
+    # robot 0 believes 0.6 of the threshold, robot 1 1.2: lost in its own eyes only
+    assert obs[:, LOST_COL].tolist() == [0.0, 1.0, 0.0, 0.0]
+    assert codes(sim, state) == [NL, NL, AgentState.PL_dagger, AgentState.PL]
+    for i, believed in enumerate([0.6 * thr, 1.2 * thr, 2.7 * thr, 0.0]):
+        assert obs[i, GAMMA].item() == pytest.approx(1 - math.exp(-believed / sim.cfg.dp0), rel=1e-6)
+    assert sim.gamma(state)[0, 1].item() == pytest.approx(1 - math.exp(-0.3 * thr), rel=1e-6)
+
+
+def test_measurement_noise_is_the_steps_and_the_estimate_is_never_negative():
+    sim = _noisy(loss="deterministic", fix_noise=0.0, estimate_noise=0.1)
+    state = sim.init(1)
+    thr = float(sim.const.err_thresh[0])
+    set_robot(sim, state, 0, "DR", age=3)  # 0.3 of the threshold after this step's growth: 0.4
+    set_robot(sim, state, 1, "DR", age=0)
+    draws = hand_draws(sim)
+    draws.estimate = torch.tensor([[0.7 * thr, -0.5, 0.0, 0.0]])
+    sim.apply(state, no_switch(sim), draws)
+    obs = sim.observe(state)[0]
+    assert obs[0, LOST_COL].item() == 1.0 and codes(sim, state)[0] == NL  # 0.4 + 0.7 > 1
+    assert obs[0, GAMMA].item() == pytest.approx(1 - math.exp(-1.1 * thr), rel=1e-5)
+    assert obs[1, GAMMA].item() == 0.0  # 0.1 thr - 0.5 m, clipped at zero
+
+
+def test_a_biased_estimate_misses_or_invents_a_loss_as_the_lognormal_says():
+    # deterministic loss, bias only: at age a (steps) a DR believes it is lost iff
+    # m a / tau_L > 1, so P = P(m > tau_L / a) = 1 - Phi(ln(tau_L / a) / sigma)
+    sigma, B = 0.4, 3000
+    sim = _noisy(loss="deterministic", fix_noise=0.0, estimate_bias=sigma)
+    state = sim.init(B, torch.Generator().manual_seed(8))
+    ages = torch.tensor([5.0, 8.0, 12.0, 20.0])  # tau_L = 10 steps
+    state.age[:] = ages
+    state.err[:] = ages / 10.0 * sim.const.err_thresh
+    believed = sim.observe(state)[..., LOST_COL].mean(dim=0)
+    for a, share in zip(ages.tolist(), believed.tolist()):
+        p = 1 - stats.norm.cdf(math.log(10.0 / a) / sigma)
+        assert abs(share - p) < 5 * math.sqrt(p * (1 - p) / B) + 1e-9, (a, share, p)
+    factors = torch.log(state.drift_factor).flatten().numpy()
+    assert stats.kstest(factors, stats.norm(scale=sigma).cdf).pvalue > 1e-3
+
+
+def test_a_biased_estimate_changes_the_observations_only():
+    # with a bias and no noise the steps draw exactly as before (the factors are drawn at
+    # reset, last): under one action plan the true states stay identical
+    plain = Simulator(make_config("meanfield", T=100.0, initial_pl=4))
+    biased = Simulator(make_config("meanfield", T=100.0, initial_pl=4, estimate_bias=0.8))
+    gens = [torch.Generator().manual_seed(1) for _ in range(2)]
+    states = [sim.init(8, g) for sim, g in zip((plain, biased), gens)]
+    plan = torch.rand((200, 8, 30), generator=torch.Generator().manual_seed(2)) < 0.02
+    gens = [torch.Generator().manual_seed(3) for _ in range(2)]
+    differed = False
+    for k in range(200):
+        for sim, state, gen in zip((plain, biased), states, gens):
+            sim.step(state, plan[k], gen)
+        for name in ("mode", "err", "age", "productive", "window_sum"):
+            assert torch.equal(getattr(states[0], name), getattr(states[1], name)), name
+        a, b = plain.observe(states[0]), biased.observe(states[1])
+        others = [i for i in range(len(OBS_FIELDS)) if i not in (GAMMA, LOST_COL)]
+        assert torch.equal(a[..., others], b[..., others])
+        differed |= not torch.equal(a[..., GAMMA], b[..., GAMMA])
+    assert differed
+
+
+def test_no_estimate_fields_draw_nothing_and_observe_the_truth():
+    cfg = make_config("meanfield", T=50.0)
+    sim = Simulator(cfg)
+    gen = torch.Generator().manual_seed(0)
+    before = gen.get_state()
+    state = sim.init(3, gen)
+    assert torch.equal(gen.get_state(), before) and (state.drift_factor == 1).all()
+    draws = sim.draw(state, gen)
+    assert draws.estimate is None
+    with pytest.raises(ValueError, match="estimate_bias draw at every reset: pass a generator"):
+        Simulator(make_config("meanfield", estimate_bias=0.1)).init(2)
+    noisy = Simulator(make_config("meanfield", estimate_noise=0.1))
+    with pytest.raises(ValueError, match="estimate_noise > 0"):
+        noisy.apply(noisy.init(1), no_switch(noisy), hand_draws(noisy))
+
+
+@pytest.mark.parametrize("name", ["estimate_bias", "estimate_noise"])
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf, 10.5, True, "0.1"])
+def test_bad_estimate_fields_are_rejected_naming_the_field(name, bad):
+    with pytest.raises(ValueError, match=name + r"=.* out of range: must be a finite float in \[0, 10\]"):
+        make_config("meanfield", **{name: bad})
+
+
+def test_torchrl_env_with_estimated_disorientation_passes_check_env_specs():
+    check_env_specs(SacrificeEnv(batch_size=3, preset="meanfield", T=5.0, estimate_bias=0.5,
+                                 estimate_noise=0.2), seed=0)
