@@ -247,18 +247,36 @@ def print_rows(rows: list[dict]) -> None:
 GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
 
 
-def build(out: Path, quick: bool = False, workers: int | None = None) -> list[dict]:
-    """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
-    ``benchmark.png`` (the references in ``benchmark_references.csv``)."""
+def score_task(label: str, files: list[str], name: str, refs: dict[str, dict]) -> list[dict]:
+    """:func:`score_policy` of trained policy ``files`` on one task, in a worker process."""
+    import torch
+
     from train.policy import LearnedPolicy
 
+    torch.set_num_threads(1)
+    return score_policy(label, [LearnedPolicy(f) for f in files], [TASKS[name]], {name: refs},
+                        progress=False)
+
+
+def build(out: Path, quick: bool = False, workers: int | None = None) -> list[dict]:
+    """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
+    ``benchmark.png`` (the references in ``benchmark_references.csv``). The tasks run in
+    local processes, one per core (or ``workers``)."""
+    from sacrifice_env.points import report
+    from sacrifice_env.points import run as run_points
+
+    workers = workers or os.cpu_count() or 1
     tasks = list(TASKS.values())
     refs = references(tasks, out / "benchmark_references.csv", quick=quick, workers=workers,
                       search_cache=str((out / "feedback_search.csv").resolve()))
     rows = [row for p in REFERENCE_POLICIES for row in reference_rows(tasks, refs, p)]
     files = sorted((out / "policies").glob(GENERALIST_GLOB))
     if files:
-        rows += score_policy("generalist", [LearnedPolicy(f) for f in files], tasks, refs)
+        points = [("generalist", [str(f) for f in files], t.name, refs[t.name]) for t in tasks]
+        outcomes = run_points(score_task, points, workers=workers, desc="generalist on the tasks")
+        if report(outcomes, "task"):
+            raise RuntimeError("benchmark: the generalist failed on some tasks (above)")
+        rows += [row for o in outcomes for row in o.value]
     prov = (f"sacrifice reproduce --steps benchmark: every task of sacrifice_env.tasks, "
             f"{'quick: 2 runs a reference' if quick else 'each task its own runs and seed'}; "
             f"generalist = {len(files)} training seeds pooled; commit {commit()}")
@@ -268,9 +286,11 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
 
 
 def _figure(out: Path, rows: list[dict], tasks: Sequence[Task]) -> None:
-    from .reproduce import _plt
+    import matplotlib
 
-    plt = _plt()
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     policies = [p for p in (*REFERENCE_POLICIES, "generalist") if any(r["policy"] == p for r in rows)]
     fig, ax = plt.subplots(figsize=(11, 4.5))
     width = 0.8 / len(policies)

@@ -179,3 +179,17 @@ def test_the_suite_leaves_the_paper_presets_as_they_are():
             extra = set(t.fields) - {"r_int"}
             assert not extra, (t.name, extra)
             assert make_config(t.preset).fix_noise == 0.0
+
+
+def test_the_results_table_and_figure_are_built_from_the_references(tmp_path, monkeypatch):
+    monkeypatch.setattr(benchmark, "TASKS", {t.name: t for t in TINY})
+    rows = benchmark.build(tmp_path, quick=True, workers=1)
+    assert {(r["task"], r["policy"]) for r in rows} == {
+        (t.name, p) for t in TINY for p in benchmark.REFERENCE_POLICIES}
+    assert (tmp_path / "benchmark.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    first = (tmp_path / "benchmark.csv").read_text().splitlines()[0]
+    assert first.startswith("# sacrifice reproduce --steps benchmark") and "commit" in first
+    section = benchmark.readme_section(tmp_path)
+    assert section[0].startswith("## Beyond the paper")
+    table = [line for line in section if line.startswith("| `tiny.")]
+    assert len(table) == 2 and "(0.00)" in table[0]  # the adaptive column's 0
