@@ -34,6 +34,8 @@ FIX_NOISE_MAX = 100.0
 # estimate_bias (a log-normal sigma) and estimate_noise (in dp0): beyond 10 the estimate
 # carries nothing (exp(10 Z) overflows float32 for |Z| > 8.8)
 ESTIMATE_MAX = 10.0
+# failure_rate, 1/s: beyond it every robot fails within a millisecond
+FAILURE_RATE_MAX = 1e3
 
 LOSS_MODELS = ("deterministic", "poisson", "drift")
 INTERACTION_MODELS = ("periodic", "poisson", "spatial")
@@ -124,6 +126,13 @@ class SwarmConfig:
     standard deviation times dp0 (metres) to m |delta p|; the estimate is clipped at 0.
     The observation's ``gamma`` and ``lost`` come from the estimate, everything else
     (productivity, rewards, ``infos`` states, the dynamics) from the true error. 0: none."""
+    failure_rate: float = 0.0
+    """Failures (beyond the paper): each working robot fails for good at this rate, 1/s
+    (memoryless). A failed robot keeps its mode but no longer acts, interacts or works: the
+    team productivity counts it as unproductive (the swarm still has N robots). 0: none."""
+    failures: tuple[tuple[float, int], ...] = ()
+    """Scheduled failures: (time, robot) pairs, seconds and robot index; the robot fails at
+    the end of the step that reaches the time (0 < time <= T), each robot at most once."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -193,6 +202,8 @@ class SwarmConfig:
         _check_real(self, "fix_noise", low=0.0, high=FIX_NOISE_MAX)
         _check_real(self, "estimate_bias", low=0.0, high=ESTIMATE_MAX)
         _check_real(self, "estimate_noise", low=0.0, high=ESTIMATE_MAX)
+        _check_real(self, "failure_rate", low=0.0, high=FAILURE_RATE_MAX)
+        self._check_failures()
         self._check_spatial()
         memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:
@@ -288,6 +299,31 @@ class SwarmConfig:
                 "interactions='spatial', where robots meet by line of sight"
             )
         object.__setattr__(self, "r_int_schedule", tuple(pieces))
+
+    def _check_failures(self) -> None:
+        value = self.failures
+        form = "must be a sequence of (time, robot) pairs, 0 < time <= T seconds"
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            raise ValueError(f"failures={value!r} out of range: {form}")
+        checked = []
+        for i, pair in enumerate(value):
+            ok = isinstance(pair, Sequence) and not isinstance(pair, str) and len(pair) == 2
+            if not ok or not _is_real(pair[0]) or not math.isfinite(pair[0]) \
+                    or not 0 < pair[0] <= self.T:
+                raise ValueError(f"failures[{i}]={pair!r} out of range: {form} (T={self.T!r})")
+            if not _is_int(pair[1]) or not 0 <= pair[1] < self.N:
+                raise ValueError(f"failures[{i}]={pair!r} out of range: the robot must be an "
+                                 f"int in [0, {self.N - 1}]")
+            checked.append((float(pair[0]), int(pair[1])))
+        robots = [r for _, r in checked]
+        if len(set(robots)) != len(robots):
+            raise ValueError(f"failures={value!r}: a robot fails at most once")
+        object.__setattr__(self, "failures", tuple(sorted(checked)))
+
+    @property
+    def fails(self) -> bool:
+        """True when robots can fail (``failure_rate`` or ``failures``)."""
+        return self.failure_rate > 0 or bool(self.failures)
 
     @property
     def max_r_int(self) -> float:

@@ -16,7 +16,8 @@ One step, from t to t + dt, in this order (the order is part of the model):
    PL_dagger corrects no one. Every event counts for both robots in the "all" window;
    a DR meeting a PL or PL_dagger counts for both in the "effective" window.
 4. PL_dagger robots whose time is up become PL (error zero).
-5. The productivity of the step is that of the state at t + dt.
+5. Robots fail (``failure_rate``, ``failures``): for good, from the end of this step.
+6. The productivity of the step is that of the state at t + dt; a failed robot has none.
 
 State codes (exported as :class:`AgentState`): 0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL.
 """
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 
 from . import memory
-from .config import SwarmConfig
+from .config import SwarmConfig, steps_for
 from .models import INTERACTION_MODELS, LOSS_MODELS
 from .state import (
     DR,
@@ -137,6 +138,14 @@ class Simulator:
         self._fix_sigma = dp0 * cfg.fix_noise if cfg.fix_noise > 0 else None
         self._estimated = cfg.estimate_bias > 0 or cfg.estimate_noise > 0
         self._estimate_sigma = dp0 * cfg.estimate_noise if cfg.estimate_noise > 0 else None
+        # failures: a chance per step, and the step at whose end each scheduled one falls
+        self._fails = cfg.fails
+        self._p_fail = -math.expm1(-cfg.failure_rate * cfg.dt) if cfg.failure_rate > 0 else None
+        self._fail_step = None
+        if cfg.failures:
+            self._fail_step = torch.full((cfg.N,), -1, dtype=torch.int64, device=self.device)
+            for seconds, robot in cfg.failures:
+                self._fail_step[robot] = steps_for(seconds, cfg.dt)
         self._pd_fixed: dict[int, torch.Tensor] = {}
         self._slot_base: dict[int, torch.Tensor] = {}
 
@@ -220,6 +229,7 @@ class Simulator:
             residual=zeros_f.clone(),
             drift_factor=drift_factor,
             estimate_noise=zeros_f.clone(),
+            failed=torch.zeros((B, N), dtype=torch.bool, device=dev),
             pd_elapsed=zeros_f.clone(),
             pd_needed=zeros_f.clone(),
             window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
@@ -308,8 +318,11 @@ class Simulator:
         if self._estimate_sigma is not None:
             estimate = torch.randn((B, N), generator=generator, device=self.device)
             estimate = estimate.mul_(self._estimate_sigma)
+        fail = None
+        if self._p_fail is not None:
+            fail = torch.rand((B, N), generator=generator, device=self.device)
         return Draws(loss=loss, pd_steps=pd_steps, ev_a=a, ev_b=b, ev_valid=valid, fix=fix,
-                     estimate=estimate)
+                     estimate=estimate, fail=fail)
 
     def step(
         self, state: SwarmState, switch: torch.Tensor, generator: torch.Generator,
@@ -348,9 +361,14 @@ class Simulator:
         if self._estimate_sigma is not None and draws.estimate is None:
             raise ValueError("this config has estimate_noise > 0: the draws need a measurement "
                              "noise per robot (Draws.estimate), as Simulator.draw gives them")
+        if self._p_fail is not None and draws.fail is None:
+            raise ValueError("this config has failure_rate > 0: the draws need a uniform per "
+                             "robot (Draws.fail), as Simulator.draw gives them")
         s = state
         if switch.dtype != torch.bool:
             switch = switch.to(torch.bool)
+        if self._fails:
+            switch = switch & ~s.failed  # a failed robot does nothing
 
         # 1. switching
         if not self._skip_idle or bool(switch.any()):
@@ -399,10 +417,21 @@ class Simulator:
         if draws.estimate is not None:  # what the robots' next observation measures
             s.estimate_noise.copy_(draws.estimate)
 
-        # 5. productivity of the new state (steps 3-4 turn no one into a DR or out of one)
-        productive = dr & (s.err <= self.const.err_thresh)
+        # 5-6. failures, then the productivity of the new state (steps 3-5 turn no one into
+        # a DR or out of one)
+        if self._fails:
+            # the step's failures: at the rate's chance, or at the end of their step
+            if draws.fail is not None:
+                s.failed |= draws.fail < self._p_fail
+            if self._fail_step is not None:
+                s.failed |= s.t.view(-1, 1) == self._fail_step
+            lost = s.err > self.const.err_thresh
+            productive = dr & ~lost & ~s.failed
+            code = torch.where(dr, lost, s.mode + 1)
+        else:
+            productive = dr & (s.err <= self.const.err_thresh)
+            code = torch.where(dr, ~productive, s.mode + 1)
         s.productive += productive
-        code = torch.where(dr, ~productive, s.mode + 1)
         # float64, so that the return sums to <Pi/N> to double precision
         if self._team:
             frac = productive.sum(dim=1, keepdim=True, dtype=torch.float64)
@@ -422,6 +451,10 @@ class Simulator:
         a = draws.ev_a.reshape(-1).index_select(0, slot) + swarm
         b = draws.ev_b.reshape(-1).index_select(0, slot) + swarm
         # each event seen from both of its robots: "end" and "partner"
+        if self._fails:  # a failed robot meets no one
+            alive = ~s.failed.view(-1)
+            keep = alive.index_select(0, a) & alive.index_select(0, b)
+            a, b = a[keep], b[keep]
         ends = torch.cat([a, b])
         partner = torch.cat([b, a])
         mode = s.mode.view(-1)
@@ -544,8 +577,12 @@ class Simulator:
         return torch.cat(parts, dim=2)
 
     def action_mask(self, state: SwarmState) -> torch.Tensor:
-        """B x N x 2 int8: keep is always allowed, switch is not during PL_dagger."""
-        can_switch = (state.mode != PL_DAGGER).to(torch.int8)
+        """B x N x 2 int8: keep is always allowed, switch is not during PL_dagger (nor for
+        a failed robot)."""
+        can_switch = state.mode != PL_DAGGER
+        if self._fails:
+            can_switch &= ~state.failed
+        can_switch = can_switch.to(torch.int8)
         return torch.stack([torch.ones_like(can_switch), can_switch], dim=2)
 
     def productivity(self, state: SwarmState) -> torch.Tensor:

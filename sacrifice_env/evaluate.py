@@ -119,7 +119,10 @@ def evaluate(
             switch = policy.act(obs)
             result = sim.step(state, switch, env_gen)
             code = result.code
-            frac = (code == AgentState.DR_NotLost).to(torch.float64).mean(dim=1)
+            working = code == AgentState.DR_NotLost
+            if config.fails:  # a failed robot keeps its state but does no work
+                working &= ~state.failed
+            frac = working.to(torch.float64).mean(dim=1)
             nl_fraction[k] = frac.mean()
             if k >= half:
                 late += frac

@@ -69,7 +69,7 @@ Every robot, at reset and at every step, the same keys, plain Python numbers so 
 ``json.dumps(infos)`` works: ``state`` (an :class:`~sacrifice_env.core.AgentState` code:
 0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL), ``gamma`` and ``productivity`` (steps spent
 not lost so far / steps in the episode: its final value is the robot's share of the
-return). The action mask is not an info: PettingZoo's tests sample with an info's mask
+return); with failures, also ``failed`` (True or False). The action mask is not an info: PettingZoo's tests sample with an info's mask
 only as an ndarray, which JSON cannot write, so it lives in the dict observation.
 
 Starting state
@@ -88,7 +88,11 @@ return are the caller's own arrays: writing into them changes nothing in the env
 
 Episode end
 -----------
-No termination. Every robot is truncated after T / dt steps; ``max_cycles``, PettingZoo's
+No termination, except with failures (``failure_rate``, ``failures``, beyond the paper): a
+robot that fails in a step is terminated in it (its reward, observation and infos, with
+``"failed": True``, come one last time) and leaves ``agents``, PettingZoo's convention for
+agents that die; the others go on, and every robot's reward still counts it as
+unproductive. If all fail, the episode ends there. Every robot is truncated after T / dt steps; ``max_cycles``, PettingZoo's
 name for that number, may be given instead of ``T`` (``T = max_cycles * dt``). The parallel env raises
 ``ValueError`` when stepped after that or before ``reset``; the AEC env (``env()``) leaves
 call order to PettingZoo's ``OrderEnforcingWrapper``, which asserts before ``reset`` and
@@ -248,19 +252,36 @@ class SacrificeParallelEnv(ParallelEnv):
         if self._state is None:
             raise ValueError("step() called before reset()")
         if self._done:
-            raise ValueError("step() called after the episode was truncated: call reset()")
+            raise ValueError("step() called after the episode ended (truncated, or every robot "
+                             "failed): call reset()")
         switch = self._parse_actions(actions)
         self._switch.copy_(torch.from_numpy(switch).unsqueeze(0))
         result = self.sim.step(self._state, self._switch, self._generator, validate=False)
         self._refresh(result.code)
-        rewards = dict(zip(self.agents, result.reward[0].tolist()))
         truncated = bool(result.truncated[0])
+        if self.config.fails:
+            return self._step_with_failures(result, truncated)
+        rewards = dict(zip(self.agents, result.reward[0].tolist()))
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
         obs, infos = self._obs_dict(), self._infos()
         if truncated:
             self._done = True
             self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _step_with_failures(self, result, truncated: bool):
+        """The end of a step when robots can fail: the robots that failed in it are
+        terminated, and leave ``agents`` (PettingZoo's convention for agents that die)."""
+        live = self.agents
+        failed = self._state.failed[0].tolist()
+        reward = result.reward[0].tolist()
+        rewards = {a: reward[self._index[a]] for a in live}
+        terminations = {a: failed[self._index[a]] for a in live}
+        truncations = dict.fromkeys(live, truncated)
+        obs, infos = self._obs_dict(live), self._infos(live)
+        self.agents = [] if truncated else [a for a in live if not terminations[a]]
+        self._done = not self.agents
         return obs, rewards, terminations, truncations, infos
 
     @torch.inference_mode()
@@ -313,6 +334,10 @@ class SacrificeParallelEnv(ParallelEnv):
             switch = np.array(values, dtype=bool)  # the common case, checked cheaply
         else:
             switch = np.array([_action_value(a, v) for a, v in zip(self.agents, values)], dtype=bool)
+        if len(self.agents) < len(self.possible_agents):  # some have failed: they keep
+            full = np.zeros(len(self.possible_agents), dtype=bool)
+            full[[self._index[a] for a in self.agents]] = switch
+            switch = full
         return switch
 
     def _refresh(self, code: torch.Tensor | None = None) -> None:
@@ -325,22 +350,28 @@ class SacrificeParallelEnv(ParallelEnv):
         self._code = code[0].tolist()
         self._prod = self.sim.productivity(self._state)[0].tolist()
 
-    def _obs_dict(self) -> dict[str, Any]:
+    def _obs_dict(self, agents: list[str] | None = None) -> dict[str, Any]:
         # rows of a copy: the caller may normalise them in place without touching the env
         rows = self._obs.copy()
         if not self.dict_observations:
-            return dict(zip(self.possible_agents, rows))
-        masks = self.sim.action_mask(self._state)[0].numpy(force=True)  # a fresh int8 array
-        return {a: {"observation": row, "action_mask": mask}
-                for a, row, mask in zip(self.possible_agents, rows, masks)}
+            out = dict(zip(self.possible_agents, rows))
+        else:
+            masks = self.sim.action_mask(self._state)[0].numpy(force=True)  # a fresh int8 array
+            out = {a: {"observation": row, "action_mask": mask}
+                   for a, row, mask in zip(self.possible_agents, rows, masks)}
+        return out if agents is None else {a: out[a] for a in agents}
 
-    def _infos(self) -> dict[str, dict[str, Any]]:
+    def _infos(self, agents: list[str] | None = None) -> dict[str, dict[str, Any]]:
         # plain Python values only, so that loggers can write them as JSON
         gamma = self._obs[:, 0].tolist()
-        return {
+        out = {
             a: {"state": code, "gamma": g, "productivity": p}
             for a, code, g, p in zip(self.possible_agents, self._code, gamma, self._prod)
         }
+        if self.config.fails:
+            for a, failed in zip(self.possible_agents, self._state.failed[0].tolist()):
+                out[a]["failed"] = failed
+        return out if agents is None else {a: out[a] for a in agents}
 
     def _frame(self) -> np.ndarray:
         t = int(self._state.t[0]) * self.config.dt

@@ -63,6 +63,7 @@ class SwarmState:
     # factor m, drawn at reset (ones otherwise), and this step's measurement noise, metres
     drift_factor: torch.Tensor  # (B, N) float32
     estimate_noise: torch.Tensor  # (B, N) float32
+    failed: torch.Tensor  # (B, N) bool robots that failed for good (cfg.failure_rate, failures)
     pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
     pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
     window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
@@ -116,6 +117,7 @@ class Draws:
     ev_valid: torch.Tensor  # (B, M) bool the event happens
     fix: torch.Tensor | None = None  # (B, N) float32 residual of a fix now (cfg.fix_noise > 0)
     estimate: torch.Tensor | None = None  # (B, N) float32 measurement noise (cfg.estimate_noise > 0)
+    fail: torch.Tensor | None = None  # (B, N) float32 uniform draws of failures (cfg.failure_rate > 0)
 
     def select(self, index) -> Draws:
         """The draws of the swarms at ``index``, as if drawn for them alone."""

@@ -65,7 +65,7 @@ class Task:
         c = self.config
         meanfield = (c.loss == "poisson" and c.interactions == "poisson"
                      and c.collaboration == "basic")
-        if not meanfield:
+        if not meanfield or c.fails:  # no closed form counts robots that fail
             return None
         if c.estimate_bias > 0 or c.estimate_noise > 0:
             # the closed forms assume robots that know when they are lost: the optimum of
@@ -121,6 +121,12 @@ TASKS: dict[str, Task] = {t.name: t for t in (
                      "that do not know it, and false alarms"),
     Task("estimated.abm", "estimated", "paper_abm", dict(estimate_bias=0.3, estimate_noise=0.05),
          description="drift factor exp(0.3 Z) per robot, noise 0.05 dp0 a step"),
+    # failures: robots fail for good and count as unproductive
+    Task("failures.meanfield", "failures", "meanfield", dict(r_int=3.0, failure_rate=4e-4),
+         description="r_int = 3/s, each robot fails at 4e-4/s: a third of the swarm by T"),
+    Task("failures.abm_pls", "failures", "paper_abm",
+         dict(failures=tuple((100.0, i) for i in range(6))), metric="episode",
+         description="robots 0-5, the PLs of a fixed configuration, fail at 100 s"),
 )}
 """Every task of the suite, by name."""
 

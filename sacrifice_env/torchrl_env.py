@@ -8,7 +8,10 @@ Keys, as TorchRL's multi-agent envs (VmasEnv) lay them out:
 - ``("agents", "action")`` (B, N) int64, 0 keep, 1 switch (Categorical(2));
 - ``("agents", "reward")`` (B, N, 1) float32, the team (or individual) reward of the core;
 - ``"done"``, ``"terminated"``, ``"truncated"`` (B, 1) and the same under ``"agents"``
-  (B, N, 1): truncation at T, never termination.
+  (B, N, 1): truncation at T, never termination, except with failures (beyond the paper):
+  a failed robot is terminated under ``"agents"`` from its failure on (the batch keeps
+  its shape; its actions are ignored and its action mask allows only keep), and a swarm
+  whose robots have all failed is terminated. ``train/`` does not train with failures.
 
 A partial reset through ``"_reset"`` (B, 1) resets only the marked swarms. Seeding goes
 through ``set_seed``; the env draws only from its own ``torch.Generator``.
@@ -121,6 +124,13 @@ class SacrificeEnv(EnvBase):
         top = truncated.view(B, 1)
         # the shared flag expanded to the agents' shape, as TorchRL's GAE expects per agent
         per_agent = top.unsqueeze(1).expand(B, N, 1).clone()
+        if self.config.fails:
+            # a failed robot is terminated; the swarm, once every robot has failed
+            failed = self._swarms.failed.unsqueeze(-1)
+            every = failed.all(dim=1)
+            return {"done": top | every, "terminated": every.clone(), "truncated": top.clone(),
+                    ("agents", "done"): per_agent | failed, ("agents", "terminated"): failed.clone(),
+                    ("agents", "truncated"): per_agent.clone()}
         zeros, zeros_agents = torch.zeros_like(top), torch.zeros_like(per_agent)
         return {"done": top, "terminated": zeros, "truncated": top.clone(),
                 ("agents", "done"): per_agent, ("agents", "terminated"): zeros_agents,

@@ -29,7 +29,8 @@ def test_every_task_has_a_valid_config_and_its_own_seed():
         assert cfg.initial_state == "paper" and cfg.r_int_range is None
         # never the results' evaluation seed (7) or the searches' (1000, 1001)
         assert t.seed not in (7, 1000, 1001) and t.runs >= 32
-    assert {t.scenario for t in TASKS.values()} >= {"paper", "regimes", "noisy_fixes", "estimated"}
+    assert {t.scenario for t in TASKS.values()} >= {"paper", "regimes", "noisy_fixes", "estimated",
+                                                    "failures"}
 
 
 def test_task_references_follow_the_closed_forms_where_they_hold():
@@ -48,7 +49,7 @@ def test_task_references_follow_the_closed_forms_where_they_hold():
     estimated = task("estimated.meanfield").optimum()
     assert not estimated.exact and estimated.value == pytest.approx(mf.value)
     for name in ("paper.abm_r10", "paper.cylinder10", "regimes.abm", "noisy_fixes.abm",
-                 "estimated.abm"):
+                 "estimated.abm", "failures.meanfield", "failures.abm_pls"):
         assert task(name).optimum() is None  # the mean-field model does not describe them
 
 

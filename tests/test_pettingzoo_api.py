@@ -37,6 +37,11 @@ CONFIGS = {
     "noisy_fixes": dict(preset="paper_abm", T=2.0, fix_noise=0.3),
     "noisy_fixes_spatial": dict(preset="cylinder10", T=5.0, fix_noise=0.2),
     "estimated": dict(preset="meanfield", T=50.0, estimate_bias=0.5, estimate_noise=0.2),
+    # failures: agents terminated and removed mid-episode, at a rate and at set times
+    "failures": dict(preset="paper_abm", T=2.0, failure_rate=1.0),
+    "failures_scheduled": dict(preset="meanfield", T=25.0, initial_pl=3,
+                               failures=((2.0, 0), (5.0, 7), (5.0, 8), (20.0, 29))),
+    "failures_dict": dict(preset="paper_abm", T=2.0, failure_rate=2.0, dict_observations=True),
     # the conventions of third-party trainers: the mask in a dict observation, the episode
     # length as PettingZoo's max_cycles
     "dict_observations": dict(preset="meanfield", N=6, T=50.0, initial_pl=2, tau_p=5.0,
@@ -62,7 +67,8 @@ def test_parallel_api(name):
 
 
 @pytest.mark.parametrize("name", ["paper_abm", "meanfield", "initial_pl", "individual",
-                                  "random_r_int", "dict_observations"])
+                                  "random_r_int", "dict_observations", "failures",
+                                  "failures_scheduled"])
 def test_aec_api(name):
     with warnings_as_errors():
         api_test(aec_env(**CONFIGS[name]), num_cycles=300)

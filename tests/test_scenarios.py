@@ -1,9 +1,10 @@
-"""Scenarios beyond the paper (issue #14): changing interaction regimes, noisy fixes and
-estimated disorientation.
+"""Scenarios beyond the paper (issue #14): changing interaction regimes, noisy fixes,
+estimated disorientation and failures.
 
 ``r_int_schedule`` makes r_int piecewise constant over the episode; ``fix_noise`` leaves
 a residual error after every PL's correction; ``estimate_bias`` and ``estimate_noise``
-make the robots observe an estimate of their error instead of the error. Their defaults leave the paper's scenarios
+make the robots observe an estimate of their error instead of the error; ``failure_rate``
+and ``failures`` make robots fail for good. Their defaults leave the paper's scenarios
 as they were; these tests check their transitions step by step, their mean-field
 statistics against the closed forms they should still obey, their references and their
 bad input.
@@ -22,7 +23,7 @@ from scipy import stats
 
 from baselines import OptimalFixed
 from conftest import assert_same_state, codes, hand_draws, no_switch, set_robot, switch_of
-from sacrifice_env import AgentState, Simulator, analytic, make_config
+from sacrifice_env import AgentState, Simulator, analytic, make_config, sacrifice_v0
 from sacrifice_env.core import OBS_FIELDS
 from sacrifice_env.evaluate import predict
 from sacrifice_env.torchrl_env import SacrificeEnv
@@ -469,3 +470,146 @@ def test_bad_estimate_fields_are_rejected_naming_the_field(name, bad):
 def test_torchrl_env_with_estimated_disorientation_passes_check_env_specs():
     check_env_specs(SacrificeEnv(batch_size=3, preset="meanfield", T=5.0, estimate_bias=0.5,
                                  estimate_noise=0.2), seed=0)
+
+
+# --- failures --------------------------------------------------------------------------------
+def _failing(**fields):
+    base = dict(N=4, dt=1.0, T=100.0, loss="poisson", r_L=0.1, interactions="poisson",
+                r_int=1.0, collaboration="basic", tau_p=5.0, pl_dagger="deterministic")
+    base.update(fields)
+    return Simulator(make_config(None, **base))
+
+
+def _fail_draws(sim, events=(), u=1.0):
+    draws = hand_draws(sim, events)
+    if sim.cfg.failure_rate > 0:
+        draws.fail = torch.full((1, sim.cfg.N), float(u))
+    return draws
+
+
+def test_a_scheduled_failure_falls_at_the_end_of_its_step():
+    sim = _failing(failures=((2.5, 1),))  # the step from 2 to 3 s reaches 2.5 s
+    state = sim.init(1)
+    seen = []
+    for _ in range(4):
+        result = sim.apply(state, no_switch(sim), _fail_draws(sim))
+        seen.append(bool(state.failed[0, 1]))
+    assert seen == [False, False, True, True]
+    # from then on the team reward counts it as unproductive: 3 of 4 working
+    assert float(result.reward[0, 0]) == pytest.approx(3 / 4 * sim.cfg.dt / sim.cfg.T)
+    assert codes(sim, state)[1] == NL  # its state is kept; only its work stops
+    assert int(state.productive[0, 1]) == 2
+
+
+def test_a_failed_pl_corrects_no_one_and_meets_no_one():
+    sim = _failing(failures=((1.0, 1),))
+    state = sim.init(1)
+    set_robot(sim, state, 0, "DR", lost=True)
+    set_robot(sim, state, 1, "PL")
+    sim.apply(state, no_switch(sim), _fail_draws(sim))  # robot 1 fails here
+    sim.apply(state, no_switch(sim), _fail_draws(sim, [(0, 1), (0, 2)]))
+    assert codes(sim, state)[:2] == [LOST, AgentState.PL]
+    # only the event with robot 2 counts, for robots 0 and 2
+    assert state.window_sum[0, 0].tolist() == [1, 0, 1, 0]
+
+
+def test_a_failed_robot_ignores_its_action_and_may_not_switch():
+    sim = _failing(failures=((1.0, 0),))
+    state = sim.init(1)
+    set_robot(sim, state, 0, "DR", lost=True)
+    sim.apply(state, no_switch(sim), _fail_draws(sim))
+    assert sim.action_mask(state)[0, :2].tolist() == [[1, 0], [1, 1]]
+    sim.apply(state, switch_of(sim, [0, 1]), _fail_draws(sim))
+    assert codes(sim, state)[:2] == [LOST, AgentState.PL_dagger]
+
+
+def test_random_failures_are_memoryless_at_their_rate():
+    rate, B = 0.01, 500
+    cfg = make_config("meanfield", T=200.0, initial_pl=10, failure_rate=rate)
+    sim = Simulator(cfg)
+    state = sim.init(B)
+    gen = torch.Generator().manual_seed(4)
+    keep = no_switch(sim, B)
+    alive_at = {}
+    previous = state.failed.clone()
+    for k in range(cfg.n_steps):
+        sim.step(state, keep, gen)
+        assert bool((state.failed >= previous).all())  # for good
+        previous = state.failed.clone()
+        if (k + 1) * cfg.dt in (50.0, 100.0, 200.0):
+            alive_at[(k + 1) * cfg.dt] = (~state.failed).double()
+    for t, alive in alive_at.items():
+        p = math.exp(-rate * t)
+        n = alive.numel()
+        assert abs(alive.mean().item() - p) < 5 * math.sqrt(p * (1 - p) / n), (t, alive.mean(), p)
+    # PLs and DRs fail alike
+    pl, dr = alive_at[200.0][:, :10].mean().item(), alive_at[200.0][:, 10:].mean().item()
+    assert abs(pl - dr) < 5 * math.sqrt(0.135 * 0.865 * (1 / (10 * B) + 1 / (20 * B)))
+
+
+def test_the_pettingzoo_env_terminates_and_removes_a_failed_agent():
+    env = sacrifice_v0.parallel_env(preset="meanfield", T=25.0, failures=((1.0, 3),))
+    obs, infos = env.reset(seed=0)
+    assert infos["robot_3"]["failed"] is False
+    keep = {a: 0 for a in env.agents}
+    for _ in range(3):
+        obs, rew, term, trunc, infos = env.step(keep)
+        assert "robot_3" in obs and not term["robot_3"]
+    obs, rew, term, trunc, infos = env.step(keep)  # the step to 1 s
+    assert term["robot_3"] and infos["robot_3"]["failed"] is True
+    assert sum(term.values()) == 1 and "robot_3" in rew
+    assert "robot_3" not in env.agents and len(env.agents) == 29
+    obs, rew, term, trunc, infos = env.step({a: 0 for a in env.agents})
+    assert "robot_3" not in obs and set(obs) == set(env.agents)
+    with pytest.raises(ValueError, match="unknown agent|no action"):
+        env.step({a: 0 for a in env.agents[1:]})
+
+
+def test_the_torchrl_env_terminates_failed_robots_and_swarms():
+    env = SacrificeEnv(batch_size=2, preset="paper_abm", T=0.5, N=3,
+                       failures=((0.1, 0), (0.1, 1), (0.2, 2)))
+    check_env_specs(env, seed=0)
+    td = env.rollout(12, break_when_any_done=False)
+    failed = td["next", "agents", "terminated"][..., 0]  # (B, steps, N)
+    assert failed[:, 4].tolist() == [[True, True, False]] * 2  # 0.1 s is 5 steps of 0.02
+    assert failed[:, 9].all() and not failed[:, 8, :, ].all(dim=-1).any()
+    assert td["next", "terminated"][:, 9].all() and not td["next", "terminated"][:, 8].any()
+    mask = td["next", "agents", "action_mask"]
+    assert not mask[:, 5, 0, 1].any()
+
+
+@pytest.mark.parametrize("field, bad, match", [
+    ("failure_rate", -1.0, r"failure_rate=-1.0 out of range: must be a finite float in \[0, 1000\]"),
+    ("failure_rate", math.nan, r"failure_rate=nan out of range"),
+    ("failures", "x", r"failures='x' out of range: must be a sequence of \(time, robot\) pairs"),
+    ("failures", ((0.0, 1),), r"failures\[0\]=\(0.0, 1\) out of range: must be .* 0 < time <= T"),
+    ("failures", ((2000.0, 1),), r"failures\[0\]=\(2000.0, 1\) out of range.*T=1000.0"),
+    ("failures", ((1.0, 30),), r"failures\[0\]=\(1.0, 30\) out of range: the robot must be an int in \[0, 29\]"),
+    ("failures", ((1.0, 1.5),), r"the robot must be an int"),
+    ("failures", ((1.0, 2), (5.0, 2)), r"a robot fails at most once"),
+    ("failures", ((1.0,),), r"failures\[0\]=\(1.0,\) out of range"),
+])
+def test_bad_failure_fields_are_rejected_naming_the_field(field, bad, match):
+    with pytest.raises(ValueError, match=match):
+        make_config("meanfield", **{field: bad})
+
+
+def test_a_failure_config_refuses_draws_without_failure_uniforms():
+    sim = _failing(failure_rate=0.1)
+    state = sim.init(1)
+    before = state.t.clone()
+    with pytest.raises(ValueError, match="failure_rate > 0"):
+        sim.apply(state, no_switch(sim), hand_draws(sim))
+    assert torch.equal(state.t, before)
+
+
+def test_the_evaluation_counts_a_failed_robot_as_unproductive():
+    from baselines import FixedModes
+    from sacrifice_env.evaluate import evaluate
+
+    cfg = make_config("meanfield", T=400.0, N=5, initial_pl=1,
+                      failures=tuple((100.0, i) for i in range(5)))
+    res = evaluate(FixedModes(1), cfg, 8, seed=0)
+    assert (res.steady == 0.0).all()  # everyone failed at 100 s, before the last half
+    assert (res.episode > 0.0).all() and (res.episode <= 0.25 * 4 / 5 + 1e-12).all()
+    assert (res.nl_fraction[round(100 / cfg.dt):] == 0.0).all()
