@@ -98,11 +98,17 @@ def baseline_policies(task: Task, quick: bool = False, search_cache: str | None 
     alpha = PAPER_ALPHA[task.preset]
     n_best = best_fixed(task, runs=2 if quick else FIXED_SEARCH_RUNS)
     feedback = feedback_rule(task, quick, search_cache)
+    if task.config.spatial:  # section 6's rule: the effective rate (experiments.hardware)
+        adaptive = AdaptiveSwitching(alpha=alpha, rate="effective", warmup="pl")
+        described = f"alpha={alpha:g} rate=effective warmup=pl"
+    else:
+        adaptive = AdaptiveSwitching(alpha=alpha, rate="all")
+        described = f"alpha={alpha:g}"
     return {
         "optimal_fixed": (OptimalFixed(), f"n_pl={OptimalFixed().initial_pl(task.config)}"),
         "best_fixed_sim": (FixedModes(n_best), f"n_pl={n_best}"),
         "individual": (IndividualSwitching(), ""),
-        "adaptive": (AdaptiveSwitching(alpha=alpha, rate="all"), f"alpha={alpha:g}"),
+        "adaptive": (adaptive, described),
         "feedback": (feedback, feedback_parameters(feedback)),
     }
 

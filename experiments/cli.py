@@ -411,7 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
     p.add_argument("--steps", nargs="+", choices=("fig4", "certified", "fig5", "compare",
-                                                  "hardware", "learned", "benchmark"),
+                                                  "hardware", "learned", "benchmark",
+                                                  "sensitivity"),
                    help="rebuild only these steps (default all); the others' files stay")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run the learned-policy evaluation's points as Ray tasks: auto, "

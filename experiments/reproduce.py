@@ -12,6 +12,8 @@
   ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
+- Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
+  rate, body radius): ``sensitivity_cylinder10.csv``, ``.png``.
 - The task suite beyond the paper (``sacrifice benchmark``; not with ``--quick``): every
   baseline and the learned generalist on every task, ``benchmark.csv``, ``benchmark.png``,
   from the references in ``benchmark_references.csv`` (computed where missing).
@@ -436,6 +438,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "time series, trajectories and interaction networks of recorded runs |",
         "| `policies/cylinder10/` | MAPPO trained on `cylinder10` (`python -m train.sweep --preset "
         "cylinder10`) |",
+        "| `sensitivity_cylinder10.csv`, `.png` | section 6.2 under other sensing ranges, "
+        "detection rates and body radii: the strategies and the interaction structure |",
         "| `benchmark.csv`, `benchmark.png`, `benchmark_references.csv` | the task suite beyond "
         "the paper (`sacrifice benchmark`): every baseline and the learned generalist on every "
         "task, raw and normalised; the references each task is scored against |",
@@ -473,6 +477,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     from .hardware import readme_section as hardware_section
 
     lines += [""] + hardware_section(out)
+    from .sensitivity import readme_section as sensitivity_section
+
+    lines += [""] + sensitivity_section(out)
     if (out / "benchmark.csv").exists():  # not made by --quick
         from .benchmark import readme_section as benchmark_section
 
@@ -482,7 +489,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
-STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "benchmark")
+STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "benchmark",
+         "sensitivity")
 
 
 class StepsError(ValueError):
@@ -543,6 +551,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         learned(out, ray=ray)
         done("learned policies", start)
+    if "sensitivity" in steps:
+        from .sensitivity import sensitivity
+
+        start = time.perf_counter()
+        sensitivity(out, quick=quick)
+        done("section 6 geometry" if not quick else "section 6 geometry (quick)", start)
     if "benchmark" in steps and not quick:
         # its references (a feedback search per task) take tens of minutes: --quick, a
         # smoke test, leaves it out; tests/test_benchmark.py runs it on tiny tasks

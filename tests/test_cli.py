@@ -206,7 +206,8 @@ def test_reproduce_quick_writes_every_file_with_provenance(tmp_path, capsys):
     for name in ("fig4_analytic.csv", "fig4a.png", "fig4b.png", "fig5_sim.csv", "fig5a.png",
                  "fig5b.png", "fig5c.png", "compare_meanfield_rint1.csv",
                  "compare_meanfield_rint1.png", "hardware.csv", "hardware_runs.csv",
-                 "hardware_break.csv", "fig6_formation_modes.png", "fig7_walkers.png", "README.md"):
+                 "hardware_break.csv", "fig6_formation_modes.png", "fig7_walkers.png",
+                 "sensitivity_cylinder10.csv", "sensitivity_cylinder10.png", "README.md"):
         assert name in names
     for name in names:
         if name.endswith(".csv"):
