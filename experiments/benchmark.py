@@ -37,6 +37,7 @@ REFERENCE_POLICIES = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive
 REFERENCES = "results/benchmark_references.csv"
 SEARCH_SEED = 1000  # the references' searches: never the tasks' evaluation seed
 FIXED_SEARCH_RUNS = 16
+SCENARIO_SEARCH_RUNS = 2
 # a tiny grid for --quick: two switching rates, three thresholds
 QUICK_SEARCH = dict(switch_rates=(1.0, 4.0), counts=(0.5, 2.0, 8.0), runs=1, top=2,
                     confirm_runs=2)
@@ -85,6 +86,9 @@ def feedback_rule(task: Task, quick: bool = False, search_cache: str | None = No
                if k != "metric"}
     if task.scenario == "paper" and search_cache is not None:
         return feedback_policy(cfg, search_cache, metric=task.metric).policy
+    # the scenarios screen the grid on 2 runs a set (the learned tables' meanfield points on
+    # 4), then confirm the best 12 as those do: half the cost, the same final comparison
+    options["runs"] = min(options["runs"], SCENARIO_SEARCH_RUNS)
     return search(cfg, seed=SEARCH_SEED, metric=task.metric, **options).policy
 
 

@@ -477,9 +477,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     from .hardware import readme_section as hardware_section
 
     lines += [""] + hardware_section(out)
-    from .sensitivity import readme_section as sensitivity_section
+    if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
+        from .sensitivity import readme_section as sensitivity_section
 
-    lines += [""] + sensitivity_section(out)
+        lines += [""] + sensitivity_section(out)
     if (out / "benchmark.csv").exists():  # not made by --quick
         from .benchmark import readme_section as benchmark_section
 
