@@ -613,3 +613,18 @@ def test_the_evaluation_counts_a_failed_robot_as_unproductive():
     assert (res.steady == 0.0).all()  # everyone failed at 100 s, before the last half
     assert (res.episode > 0.0).all() and (res.episode <= 0.25 * 4 / 5 + 1e-12).all()
     assert (res.nl_fraction[round(100 / cfg.dt):] == 0.0).all()
+
+
+def test_torchrls_pettingzoo_wrapper_masks_a_failed_agent():
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import MarlGroupMapType
+
+    env = PettingZooWrapper(
+        sacrifice_v0.parallel_env(preset="paper_abm", T=0.3, N=4, failures=((0.1, 2),)),
+        group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, return_state=True, use_mask=True)
+    check_env_specs(env, seed=0)
+    td = env.rollout(8)  # stops at the first done: the failure
+    mask = td["next", "agents", "mask"]  # (steps, N): the live agents
+    assert td.shape == (5,)  # 0.1 s is the 5th step of 0.02 s
+    assert mask[:4].all() and mask[4].tolist() == [True, True, False, True]
+    assert td["next", "agents", "terminated"][4, :, 0].tolist() == [False, False, True, False]
