@@ -351,4 +351,31 @@ def readme_section(out: Path) -> list[str]:
         optimum = "—" if opt is None else f"{opt.value:.4f}" + ("" if opt.exact else " (bound)")
         lines.append(f"| `{t.name}` | {t.metric} | {optimum} | " + " | ".join(cells) + " |")
     lines += ["", "Tasks: " + "; ".join(f"`{t.name}`: {t.description}" for t in tasks) + "."]
-    return lines
+    return lines + _verdict(rows, tasks)
+
+
+def _verdict(rows: list[dict], tasks: Sequence[Task]) -> list[str]:
+    """Where the learned generalist beats the hand rules and where it does not, in words."""
+    mine = {r["task"]: r for r in rows if r["policy"] == "generalist" and r["score"] != "nan"}
+    if not mine:
+        return []
+
+    def names(pred):
+        return [f"`{t.name}`" for t in tasks if t.name in mine and pred(mine[t.name])]
+
+    def norm(r):
+        return float(r["normalised"]) if r["normalised"] != "nan" else math.nan
+
+    above_best = names(lambda r: norm(r) > 1.0)
+    above_zero = names(lambda r: 0.0 < norm(r) <= 1.0)
+    below = names(lambda r: norm(r) <= 0.0)
+    applicable = len(mine)
+    parts = [f"The learned generalist (MAPPO trained on `meanfield` with r_int randomised, "
+             f"{applicable} of {len(tasks)} tasks have its robot count):"]
+    parts.append(f"above the best reference on {len(above_best)}"
+                 + (f" ({', '.join(above_best)})" if above_best else ""))
+    parts.append(f"between the adaptive rule and the best reference on {len(above_zero)}"
+                 + (f" ({', '.join(above_zero)})" if above_zero else ""))
+    parts.append(f"at or below the adaptive rule on {len(below)}"
+                 + (f" ({', '.join(below)})" if below else ""))
+    return ["", parts[0] + " " + "; ".join(parts[1:]) + "."]

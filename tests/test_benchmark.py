@@ -194,3 +194,14 @@ def test_the_results_table_and_figure_are_built_from_the_references(tmp_path, mo
     assert section[0].startswith("## Beyond the paper")
     table = [line for line in section if line.startswith("| `tiny.")]
     assert len(table) == 2 and "(0.00)" in table[0]  # the adaptive column's 0
+
+
+def test_the_verdict_says_where_the_generalist_beats_the_hand_rules():
+    rows = [{"task": t.name, "policy": "generalist", "score": "0.3", "normalised": v}
+            for t, v in zip(TINY, ("1.2", "-0.3"))]
+    text = benchmark._verdict(rows, TINY)[1]
+    assert "2 of 2 tasks" in text
+    assert "above the best reference on 1 (`tiny.meanfield`)" in text
+    assert "between the adaptive rule and the best reference on 0;" in text
+    assert "at or below the adaptive rule on 1 (`tiny.regimes`)" in text
+    assert benchmark._verdict([], TINY) == []
