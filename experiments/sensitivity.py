@@ -128,6 +128,7 @@ def sensitivity(out: Path, quick: bool = False, workers: int | None = None) -> l
 
 def _figure(out: Path, rows: list[dict]) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -150,7 +151,13 @@ def _figure(out: Path, rows: list[dict]) -> None:
                    label="paper, individual")
         ax.axvline(getattr(default, field), color="k", lw=0.6, ls=":")
         ax.set_xlabel(field.replace("_", " ") + (" (m)" if field != "detection_rate" else " (1/s)"))
-        ax.set_xscale("symlog", linthresh=0.01) if field == "body_radius" else ax.set_xscale("log")
+        if field == "body_radius":
+            ax.set_xscale("symlog", linthresh=0.01)
+        else:
+            ax.set_xscale("log")
+        # the swept values as the ticks, plainly written
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xticks(x, [f"{v:g}" for v in x], fontsize=8)
     axes[0].set_ylabel("productivity per agent, whole episode")
     axes[0].legend(fontsize=7)
     fig.suptitle("cylinder10: one geometry value at a time (dotted: the project's value)")
