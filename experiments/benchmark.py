@@ -333,7 +333,10 @@ def readme_section(out: Path) -> list[str]:
         "paper's adaptive rule, 1 at the task's best reference (the best baseline, or the "
         "analytic optimum where it holds exactly). `benchmark.csv` has every number, "
         "`benchmark.png` draws the normalised scores, `sacrifice benchmark --policy P` scores "
-        "any policy the same way.",
+        "any policy the same way. Where the adaptive rule is close to the best reference the "
+        "scale is short, and a small raw gap is a large normalised one: read both. \"(bound)\" "
+        "marks an optimum no strategy reaches (it skips transients, or assumes robots that "
+        "know their error); it never sets the 1.",
         "",
         "| task | measure | optimum | " + " | ".join(policies) + " |",
         "|---|---|---|" + "---|" * len(policies),
