@@ -2,8 +2,8 @@
 
     .venv/bin/python bench/scenarios.py [--repeats 7] [--steps 2000] [--threads 1]
 
-For every scenario of issue #14 that the core has, the batched core's time per step (B
-swarms of N = 30, random switching at 1% a step) on its base preset with and without the
+For every scenario of issue #14 that the core has, the batched core's time per step and
+observation (B swarms of N = 30, random switching at 1% a step) on its base preset with and without the
 scenario's fields, as medians of ``--repeats`` interleaved runs, and their ratio. The runs
 alternate between the two configs so that a drift in the machine's speed hits both.
 """
@@ -27,10 +27,15 @@ SCENARIOS = (
                                                   (150, 30.0)))),
     ("noisy_fixes", "meanfield", dict(fix_noise=0.5)),
     ("noisy_fixes", "paper_abm", dict(fix_noise=0.3)),
+    ("estimated", "meanfield", dict(estimate_bias=0.5, estimate_noise=0.2)),
+    ("estimated", "paper_abm", dict(estimate_bias=0.3, estimate_noise=0.05)),
+    ("failures", "meanfield", dict(failure_rate=4e-4)),
+    ("failures", "paper_abm", dict(failures=tuple((100.0, i) for i in range(6)))),
 )
 
 
 def seconds_per_step(cfg, B: int, steps: int, seed: int = 0) -> float:
+    """One step and one observation (what an env does per step), averaged over ``steps``."""
     sim = Simulator(cfg)
     gen = torch.Generator().manual_seed(seed)
     state = sim.init(B, gen)
@@ -38,6 +43,7 @@ def seconds_per_step(cfg, B: int, steps: int, seed: int = 0) -> float:
     start = time.perf_counter()
     for k in range(steps):
         sim.step(state, plan[k], gen, validate=False)
+        sim.observe(state)
         if int(state.t[0]) >= cfg.n_steps:
             sim.reset(state, torch.ones(B, dtype=torch.bool), generator=gen)
     return (time.perf_counter() - start) / steps
