@@ -69,7 +69,8 @@ Every robot, at reset and at every step, the same keys, plain Python numbers so 
 ``json.dumps(infos)`` works: ``state`` (an :class:`~sacrifice_env.core.AgentState` code:
 0 DR_NotLost, 1 DR_Lost, 2 PL_dagger, 3 PL), ``gamma`` and ``productivity`` (steps spent
 not lost so far / steps in the episode: its final value is the robot's share of the
-return); with failures, also ``failed`` (True or False). The action mask is not an info: PettingZoo's tests sample with an info's mask
+return); with failures, also ``failed`` (True or False). The action mask is not an info:
+PettingZoo's tests sample with an info's mask
 only as an ndarray, which JSON cannot write, so it lives in the dict observation.
 
 Starting state
@@ -107,7 +108,7 @@ dict_observations=False, **fields)``: ``max_cycles`` or any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
 initial_pl, reward, initial_state, random_pl_max, r_int_range, r_int_schedule, fix_noise,
-estimate_bias, estimate_noise``, and for
+estimate_bias, estimate_noise, failure_rate, failures``, and for
 the spatial model ``trajectories, placement, sensor_height, sensing_range, body_radius,
 detection_rate, comm_off``) overrides the preset. ``r_int_schedule=((0, 0.3), (300, 10))``
 changes r_int during the episode (piecewise constant, well-mixed interactions only); the
@@ -133,8 +134,9 @@ Version history
   ``dict_observations``, which now carries the action mask that ``infos`` held (as an
   int8 array, which kept ``json.dumps(infos)`` from working). Then, beyond the paper:
   ``r_int_schedule`` (changing interaction regimes), ``fix_noise`` (noisy fixes) and
-  ``estimate_bias`` / ``estimate_noise`` (estimated disorientation), whose defaults keep
-  every earlier scenario as it was.
+  ``estimate_bias`` / ``estimate_noise`` (estimated disorientation) and ``failure_rate`` /
+  ``failures`` (agents that fail are terminated and leave), whose defaults keep every
+  earlier scenario as it was.
 """
 
 from __future__ import annotations
