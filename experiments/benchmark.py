@@ -32,10 +32,11 @@ from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 from sacrifice_env.tasks import TASKS, Task
 
+from .learned import SEARCH_SEED  # the references' searches: never the tasks' seed
+
 # the simulated baselines of every task, in table order; "adaptive" is the 0 of the scale
 REFERENCE_POLICIES = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
 REFERENCES = "results/benchmark_references.csv"
-SEARCH_SEED = 1000  # the references' searches: never the tasks' evaluation seed
 FIXED_SEARCH_RUNS = 16
 SCENARIO_SEARCH_RUNS = 2
 # a tiny grid for --quick: two switching rates, three thresholds
@@ -54,21 +55,6 @@ def measure(policy, task: Task, runs: int | None = None) -> np.ndarray:
     """Per-run values of the task's measure under ``policy``."""
     res = evaluate(policy, task.config, runs or task.runs, seed=task.seed)
     return res.steady if task.metric == "steady" else res.episode
-
-
-def best_fixed(task: Task, runs: int = FIXED_SEARCH_RUNS) -> int:
-    """The N_PL (0..N) whose fixed configuration scores best on the task's measure,
-    ``runs`` runs each on the search seed."""
-    import torch
-
-    from baselines import FixedModes
-
-    cfg = task.config
-    counts = torch.arange(cfg.N + 1).repeat_interleave(runs)
-    initial = torch.arange(cfg.N).view(1, -1) < counts.view(-1, 1)
-    res = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial)
-    value = res.steady if task.metric == "steady" else res.episode
-    return int(torch.as_tensor(value).view(cfg.N + 1, runs).mean(dim=1).argmax())
 
 
 def feedback_rule(task: Task, quick: bool = False, search_cache: str | None = None):
@@ -97,10 +83,11 @@ def baseline_policies(task: Task, quick: bool = False, search_cache: str | None 
     from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
     from baselines.adaptive import PAPER_ALPHA
 
-    from .learned import feedback_parameters
+    from .learned import best_fixed_by_simulation, feedback_parameters
 
     alpha = PAPER_ALPHA[task.preset]
-    n_best = best_fixed(task, runs=2 if quick else FIXED_SEARCH_RUNS)
+    n_best = best_fixed_by_simulation(task.config, task.metric,
+                                      runs=2 if quick else FIXED_SEARCH_RUNS)
     feedback = feedback_rule(task, quick, search_cache)
     if task.config.spatial:  # section 6's rule: the effective rate (experiments.hardware)
         adaptive = AdaptiveSwitching(alpha=alpha, rate="effective", warmup="pl")
@@ -165,8 +152,7 @@ def references(tasks: Sequence[Task], path: str | Path = REFERENCES, quick: bool
     known = _read(path)
     todo = [t for t in tasks if not _complete(known.get(t.name, {}), t, quick)]
     if todo:
-        registry = None if all(TASKS.get(t.name) == t for t in todo) else {t.name: t for t in todo}
-        points = [(t.name, str(path.resolve()), quick, search_cache, registry) for t in todo]
+        points = [(t.name, str(path.resolve()), quick, search_cache, {t.name: t}) for t in todo]
         outcomes = run_points(task_references, points, workers=workers or os.cpu_count() or 1,
                               desc="benchmark references", progress=progress)
         if report(outcomes, "reference task"):

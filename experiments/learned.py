@@ -190,18 +190,19 @@ SEARCH_RUNS = 16  # runs per N_PL in the search for the best fixed configuration
 SEARCH_SEED = 1000  # the searches' own seed, never the evaluation's
 
 
-def best_fixed_by_simulation(cfg) -> int:
-    """The N_PL (0..N) whose fixed configuration has the highest simulated steady state,
-    ``SEARCH_RUNS`` runs each on the search seed: the best fixed mode of the simulation,
-    which need not be eq. 3's (``paper_abm`` has deterministic loss and smart collaboration)."""
+def best_fixed_by_simulation(cfg, metric: str = "steady", runs: int = SEARCH_RUNS) -> int:
+    """The N_PL (0..N) whose fixed configuration has the highest simulated ``metric``
+    (``"steady"`` or ``"episode"``), ``runs`` runs each on the search seed: the best fixed
+    mode of the simulation, which need not be eq. 3's (``paper_abm`` has deterministic loss
+    and smart collaboration)."""
     import torch
 
     from baselines import FixedModes
 
-    counts = torch.arange(cfg.N + 1).repeat_interleave(SEARCH_RUNS)
+    counts = torch.arange(cfg.N + 1).repeat_interleave(runs)
     initial = torch.arange(cfg.N).view(1, -1) < counts.view(-1, 1)
-    steady = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial).steady
-    means = torch.as_tensor(steady).view(cfg.N + 1, SEARCH_RUNS).mean(dim=1)
+    res = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial)
+    means = torch.as_tensor(getattr(res, metric)).view(cfg.N + 1, runs).mean(dim=1)
     return int(means.argmax())
 
 
