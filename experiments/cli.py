@@ -22,6 +22,8 @@ from sacrifice_env import analytic
 from sacrifice_env.config import PRESETS, make_config
 from sacrifice_env.outputs import commit, csv_text, unwritable, write_atomic
 
+from .reproduce import STEPS as REPRODUCE_STEPS
+
 POLICIES = ("fixed", "optimal_fixed", "individual", "adaptive")
 
 
@@ -410,9 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="rebuild every table and figure in results/")
     p.add_argument("--out-dir", default="results", help="folder to rebuild (default results)")
     p.add_argument("--quick", action="store_true", help="fewer runs, for a smoke test")
-    p.add_argument("--steps", nargs="+", choices=("fig4", "certified", "fig5", "compare",
-                                                  "hardware", "learned", "benchmark",
-                                                  "sensitivity"),
+    p.add_argument("--steps", nargs="+", choices=REPRODUCE_STEPS,
                    help="rebuild only these steps (default all); the others' files stay")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run the learned-policy evaluation's points as Ray tasks: auto, "

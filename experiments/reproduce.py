@@ -477,6 +477,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     from .hardware import readme_section as hardware_section
 
     lines += [""] + hardware_section(out)
+    if (out / "dilemma.csv").exists():  # only once individual-reward policies exist
+        from .dilemma import readme_section as dilemma_section
+
+        lines += [""] + dilemma_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -490,8 +494,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
-STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "benchmark",
-         "sensitivity")
+STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma",
+         "benchmark", "sensitivity")
 
 
 class StepsError(ValueError):
@@ -552,6 +556,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         learned(out, ray=ray)
         done("learned policies", start)
+    if "dilemma" in steps and list((out / "policies").glob("*_individual_seed*.pt")):
+        from .dilemma import dilemma
+
+        start = time.perf_counter()
+        dilemma(out)
+        done("sacrifice dilemma", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 

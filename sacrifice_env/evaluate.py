@@ -49,6 +49,9 @@ class EvalResult:
     episode: np.ndarray  # (runs,) <Pi/N> over the whole episode
     steady: np.ndarray  # (runs,) <Pi/N> over the last half of the episode
     nl_fraction: np.ndarray  # (n_steps,) fraction DR_NotLost after each step, mean over runs
+    # (4,) fraction of robot-steps in each AgentState over the last half, all runs together
+    # (a failed robot counts in the state it keeps)
+    steady_occupancy: np.ndarray | None = None
 
     @property
     def runs(self) -> int:
@@ -107,6 +110,7 @@ def evaluate(
     n, half = config.n_steps, config.n_steps // 2
     nl_fraction = torch.zeros(n, dtype=torch.float64, device=sim.device)
     late = torch.zeros(runs, dtype=torch.float64, device=sim.device)
+    occupancy = torch.zeros(len(AgentState), dtype=torch.float64, device=sim.device)
     code = sim.agent_state(state)
     unfilled = None
     if not getattr(policy, "reads_observation", True):
@@ -126,6 +130,7 @@ def evaluate(
             nl_fraction[k] = frac.mean()
             if k >= half:
                 late += frac
+                occupancy += torch.bincount(code.reshape(-1).long(), minlength=len(AgentState))
         episode = sim.productivity(state).mean(dim=1)
     return EvalResult(
         policy=getattr(policy, "name", type(policy).__name__),
@@ -134,6 +139,7 @@ def evaluate(
         episode=episode.cpu().numpy(),
         steady=(late / (n - half)).cpu().numpy(),
         nl_fraction=nl_fraction.cpu().numpy(),
+        steady_occupancy=(occupancy / occupancy.sum()).cpu().numpy(),
     )
 
 

@@ -11,7 +11,7 @@ from sacrifice_env.config import steps_for
 from . import files
 
 OBS_SCALES = ("count", "log1p")
-CRITIC_INPUTS = ("mean", "concat")
+CRITIC_INPUTS = ("mean", "concat", "agent")
 SELECTIONS = ("last", "best")
 ADVANTAGE_NORMS = ("batch", "swarm")
 
@@ -63,8 +63,11 @@ class Args:
     critic_input: str = "mean"
     """what MAPPO's centralised critic reads: "mean" the swarm's mean observation (the
     fractions of robots in each mode, the mean rates: the counts the team's value depends
-    on, whatever the robots' order), "concat" every robot's observation side by side.
-    IPPO's critic reads the robot's own observation either way"""
+    on, whatever the robots' order), "concat" every robot's observation side by side;
+    both give every robot one value, which suits the team reward. "agent" the robot's own
+    observation beside the swarm's mean (MAPPO's agent-specific global state), one value
+    per robot, which individual rewards need. IPPO's critic reads the robot's own
+    observation whatever this says"""
     switch_prior: float = 0.01
     """probability of switching per step of the untrained actor (its output bias)"""
     obs_scale: str = "count"

@@ -93,9 +93,13 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     if not (args.lr > 0 and args.entropy >= 0):
         parser.error("--lr must be > 0 and --entropy >= 0")
     try:
-        _configs(args)
+        cfg, train_cfg = _configs(args)
     except ValueError as err:
         parser.error(str(err))
+    if args.mappo and args.critic_input != "agent" and "individual" in (cfg.reward,
+                                                                         train_cfg.reward):
+        parser.error(f"--critic-input {args.critic_input} gives every robot one value, but "
+                     "reward='individual' gives each robot its own; use --critic-input agent")
     problem = unwritable(args.out, folder=True)
     if problem:
         parser.error(f"--out: {problem}")

@@ -33,6 +33,21 @@ class SwarmMeanCritic(nn.Module):
         return value.expand(*obs.shape[:-1], 1)
 
 
+class AgentStateCritic(nn.Module):
+    """A centralised value per robot from its own (scaled) observation beside the swarm's
+    mean one, (..., N, 1): the agent-specific global state of MAPPO, for rewards that
+    differ between robots (``reward="individual"``)."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.mlp = MLP(in_features=2 * OBS_DIM, out_features=1, depth=2, num_cells=hidden,
+                       activation_class=nn.Tanh)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        swarm = obs.mean(dim=-2, keepdim=True).expand_as(obs)
+        return self.mlp(torch.cat([obs, swarm], dim=-1))
+
+
 class ObsScale(nn.Module):
     """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
     each first multiplied by ``rate_scale`` (seconds), then the columns in ``keep`` (all of
@@ -80,10 +95,13 @@ def build_modules(N: int, args: Args, window: float = 1.0):
         in_keys=dist_keys, out_keys=[("agents", "action")], distribution_class=dist_class,
         return_log_prob=True, log_prob_key=("agents", "action_log_prob"))
     # MAPPO: one value of the whole swarm, from its mean observation or from every robot's
-    # observation (MultiAgentMLP computes it once and gives it to every agent); IPPO: each
-    # robot's own observation
+    # observation (MultiAgentMLP computes it once and gives it to every agent), or one per
+    # robot from its own observation and the swarm's mean; IPPO: each robot's own
+    # observation
     if args.mappo and args.critic_input == "mean":
         value_net = SwarmMeanCritic(args.hidden)
+    elif args.mappo and args.critic_input == "agent":
+        value_net = AgentStateCritic(args.hidden)
     else:
         value_net = MultiAgentMLP(
             n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,

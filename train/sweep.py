@@ -4,6 +4,7 @@
     .venv/bin/python -m train.sweep --preset meanfield --algo mappo --seeds 0
     .venv/bin/python -m train.sweep --preset cylinder10   # paper section 6.2, MAPPO
     .venv/bin/python -m train.sweep --generalist          # one MAPPO for every r_int
+    .venv/bin/python -m train.sweep --dilemma             # individual rewards (scenario 6)
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
@@ -12,7 +13,8 @@ whose policy is already in ``results/policies/`` is skipped, and an interrupted 
 from its last checkpoint, so the command can be stopped and started again at any time.
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
-are ``mappo_meanfield_general_seed<s>``. Evaluating the trained policies is part of
+are ``mappo_meanfield_general_seed<s>``; the individual-reward runs of the sacrifice
+dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``. Evaluating the trained policies is part of
 ``sacrifice reproduce`` (``experiments.learned`` and ``experiments.hardware``).
 """
 
@@ -85,27 +87,42 @@ SPATIAL = {"cylinder10": ["--train-T", "200", "--num-envs", "32", "--decision-ev
 SPATIAL_ALGOS = ("mappo",)
 
 
-def settings(algo: str, preset: str, r_int: float | None = None) -> list[str]:
-    """train.mappo's flags for one (algorithm, preset, r_int) of the sweep (a later flag
-    overrides an earlier one)."""
+# The sacrifice dilemma (issue #14, scenario 6): the recipe with reward="individual", each
+# robot rewarded for its own productivity instead of the swarm's, at one point each side of
+# the crossover (0.3, where individual switching is the optimum, and 3, where a pool of PLs
+# is), MAPPO and IPPO. MAPPO's critic then needs a value per robot: the agent-specific
+# global state (its own observation beside the swarm's mean) instead of the mean alone.
+INDIVIDUAL = "individual"
+DILEMMA = {"meanfield": (0.3, 3.0)}
+DILEMMA_FLAGS = {"mappo": ["--set", "reward=individual", "--critic-input", "agent"],
+                 "ippo": ["--set", "reward=individual"]}
+
+
+def settings(algo: str, preset: str, r_int: float | None = None, reward: str = "team") -> list[str]:
+    """train.mappo's flags for one (algorithm, preset, r_int, reward) of the sweep (a later
+    flag overrides an earlier one)."""
     if r_int == GENERAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
+    if reward == INDIVIDUAL:
+        return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     earlier = EARLIER_FLAGS if (algo, preset) in EARLIER else []
     return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON, *earlier]
 
 
-def run_name(algo: str, preset: str, r_int: float | str | None, seed: int) -> str:
+def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
+             reward: str = "team") -> str:
     if r_int == GENERAL:
         return f"{algo}_{preset}_{GENERAL}_seed{seed}"
     if r_int is None:
         return f"{algo}_{preset}_seed{seed}"
-    return f"{algo}_{preset}_rint{r_int:g}_seed{seed}"
+    tag = f"_{INDIVIDUAL}" if reward == INDIVIDUAL else ""
+    return f"{algo}_{preset}_rint{r_int:g}{tag}_seed{seed}"
 
 
 def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, policies: Path,
-                work: Path, extra: list[str] = ()) -> Path:
+                work: Path, extra: list[str] = (), reward: str = "team") -> Path:
     """Train one point (or resume it) and copy its policy into ``policies``."""
-    name = run_name(algo, preset, r_int, seed)
+    name = run_name(algo, preset, r_int, seed, reward)
     if r_int is None:
         policies = policies / preset
         policies.mkdir(parents=True, exist_ok=True)
@@ -116,7 +133,7 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
     if r_int is not None and r_int != GENERAL:
         argv += ["--set", f"r_int={r_int!r}"]
-    argv += [*settings(algo, preset, r_int), *extra]
+    argv += [*settings(algo, preset, r_int, reward), *extra]
     if algo == "ippo":
         argv.append("--no-mappo")
     if (out / "checkpoint.pt").exists():
@@ -130,13 +147,14 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
 
 
 def sweep_point(algo: str, preset: str, r_int, seed: int, policies: str, work: str,
-                extra: tuple[str, ...] = ()) -> dict:
+                extra: tuple[str, ...] = (), reward: str = "team") -> dict:
     """One point of the sweep on one thread, here or in a Ray worker: trains it (or finds
     it done) and returns its files, so that the caller can keep them where it runs."""
     torch.set_num_threads(1)
     start = time.perf_counter()
     Path(policies).mkdir(parents=True, exist_ok=True)
-    target = train_point(algo, preset, r_int, seed, Path(policies), Path(work), list(extra))
+    target = train_point(algo, preset, r_int, seed, Path(policies), Path(work), list(extra),
+                         reward)
     log = target.with_name(target.name.removesuffix(".pt") + ".log.csv")
     return {"name": str(target.relative_to(policies)), "policy": target.read_bytes(),
             "log": log.read_text(), "seconds": time.perf_counter() - start}
@@ -166,6 +184,10 @@ def main(argv=None) -> int:
                         help="only these r_int values of the grid")
     parser.add_argument("--generalist", action="store_true",
                         help="only the generalists (one MAPPO policy for every r_int)")
+    parser.add_argument("--dilemma", action="store_true",
+                        help="only the individual-reward runs of the sacrifice dilemma "
+                             f"(meanfield r_int {', '.join(f'{r:g}' for r in DILEMMA['meanfield'])}, "
+                             "MAPPO and IPPO)")
     parser.add_argument("--policies", default="results/policies", help="where policies go")
     parser.add_argument("--work", default="runs/sweep", help="checkpoints of the runs")
     parser.add_argument("--train-args", default="", metavar="FLAGS",
@@ -179,23 +201,30 @@ def main(argv=None) -> int:
     policies, work = Path(args.policies), Path(args.work)
     policies.mkdir(parents=True, exist_ok=True)
     presets = args.preset or sorted(R_INT) + sorted(SPATIAL)
-    points = [(a, p, r, s) for p in presets if p in R_INT for s in args.seeds
+    points = [(a, p, r, s, "team") for p in presets if p in R_INT for s in args.seeds
               for a in (args.algo or ALGOS) for r in R_INT[p]
               if args.r_int is None or r in args.r_int]
+    points += [(a, p, r, s, INDIVIDUAL) for p in presets if p in DILEMMA for s in args.seeds
+               for a in (args.algo or ALGOS) for r in DILEMMA[p]
+               if args.r_int is None or r in args.r_int]
     if args.r_int is None:
-        points += [(a, p, None, s) for p in presets if p in SPATIAL for s in args.seeds
+        points += [(a, p, None, s, "team") for p in presets if p in SPATIAL for s in args.seeds
                    for a in (args.algo or SPATIAL_ALGOS)]
     if args.r_int is None:
-        points += [("mappo", p, GENERAL, s) for p in presets if p in GENERALIST
+        points += [("mappo", p, GENERAL, s, "team") for p in presets if p in GENERALIST
                    for s in args.seeds if "mappo" in (args.algo or ALGOS)]
+    if args.generalist and args.dilemma:
+        parser.error("--generalist and --dilemma each select a part of the sweep: give one")
     if args.generalist:
         points = [pt for pt in points if pt[2] == GENERAL]
+    if args.dilemma:
+        points = [pt for pt in points if pt[4] == INDIVIDUAL]
     if args.r_int is not None and not points:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
     # absolute paths: a Ray worker need not start in this folder
     extra = tuple(shlex.split(args.train_args))
-    todo = [(a, p, r, s, str(policies.resolve()), str(work.resolve()), extra)
-            for a, p, r, s in points]
+    todo = [(a, p, r, s, str(policies.resolve()), str(work.resolve()), extra, reward)
+            for a, p, r, s, reward in points]
     outcomes = run_points(sweep_point, todo, ray=args.ray, desc="training runs")
     for i, outcome in enumerate(outcomes, 1):
         if outcome.ok:
