@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS, SwarmConfig
+from sacrifice_env.state import TYPE_FIELDS
 
 # Observation columns the baselines read, by name, so that a reordering of OBS_FIELDS
 # cannot silently make a policy read the wrong quantity.
@@ -66,10 +67,13 @@ def own_generator(generator: torch.Generator | None) -> torch.Generator:
 
 
 def check_obs(obs: torch.Tensor) -> None:
-    """Raise ValueError unless ``obs`` is a (B, N, OBS_DIM) tensor."""
-    if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] != OBS_DIM:
+    """Raise ValueError unless ``obs`` is a (B, N, OBS_DIM) tensor, or (B, N, OBS_DIM + 2)
+    with the ``TYPE_FIELDS`` of heterogeneous robots (which the baselines do not read)."""
+    dims = (OBS_DIM, OBS_DIM + len(TYPE_FIELDS))
+    if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] not in dims:
         shape = tuple(obs.shape) if isinstance(obs, torch.Tensor) else type(obs).__name__
-        raise ValueError(f"obs is {shape}: must be a (B, N, {OBS_DIM}) tensor")
+        raise ValueError(f"obs is {shape}: must be a (B, N, {dims[0]}) tensor, or "
+                         f"(B, N, {dims[1]}) for heterogeneous robots")
 
 
 def with_initial_pl(policy: Policy, cfg: SwarmConfig) -> SwarmConfig:

@@ -20,12 +20,19 @@ class OptimalFixed(Policy):
     other configs the count is still eq. (3)'s, but no longer necessarily the best.
     Under ``r_int_schedule`` (changing regimes) it is the integer N_PL of the best
     duration-weighted eq. (2) over the schedule's pieces
-    (:func:`sacrifice_env.analytic.piecewise_fixed_n_pl`)."""
+    (:func:`sacrifice_env.analytic.piecewise_fixed_n_pl`). With robots of their own loss
+    rates (``r_L_factor``) it names the PLs: those that get lost fastest, as many as
+    eq. (2) for heterogeneous robots rates best
+    (:func:`sacrifice_env.analytic.heterogeneous_fixed_optimum`)."""
 
     name = "optimal_fixed"
     reads_observation = False
 
-    def initial_pl(self, cfg: SwarmConfig) -> int:
+    def initial_pl(self, cfg: SwarmConfig) -> int | tuple[int, ...]:
+        if cfg.r_L_factor is not None:
+            if cfg.r_int_schedule is not None:
+                raise ValueError("optimal_fixed has no rule for r_L_factor with r_int_schedule")
+            return analytic.heterogeneous_fixed_optimum(cfg.r_L_per_agent, cfg.r_int)[1]
         if cfg.r_int_schedule is not None:
             return analytic.piecewise_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int_pieces())
         return int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, cfg.r_int))

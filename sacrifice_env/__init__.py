@@ -6,6 +6,7 @@ Swarm Localization for Inspection Productivity" (arXiv 2411.09493).
 
 from .config import PRESETS, SwarmConfig, make_config
 from .core import OBS_DIM, OBS_FIELDS, AgentState, Draws, Simulator, StepResult, SwarmState
+from .state import TYPE_FIELDS
 
 __version__ = "0.1.0"
 
@@ -19,6 +20,7 @@ __all__ = [
     "StepResult",
     "SwarmConfig",
     "SwarmState",
+    "TYPE_FIELDS",
     "make_config",
 ]
 

@@ -240,6 +240,50 @@ def piecewise_fixed_n_pl(N: int, r_L: float, pieces) -> int:
     return int(n_pl[int(np.argmax(score))])
 
 
+# --- heterogeneous robots (beyond the paper) ----------------------------------------------
+def heterogeneous_fixed_productivity(r_L_each, pl, r_int: float) -> float:
+    """Eq. (2) for robots with their own loss rates ``r_L_each`` (N,), the robots where
+    ``pl`` (N, bool) is True being PLs that never switch. A DR meets the n_PL PLs at rate
+    c = k n_PL (k the pair rate), so, memoryless, it is not lost a fraction
+    c / (c + r_L_i) of the time: <Pi>/N = sum over DRs of c / (c + r_L_i), over N. With
+    one r_L it is eq. (2)."""
+    r_L_each, pl = np.asarray(r_L_each, dtype=float), np.asarray(pl, dtype=bool)
+    N = r_L_each.size
+    c = float(pair_rate(N, r_int)) * pl.sum()
+    if c <= 0.0 or pl.all():
+        return 0.0
+    dr = r_L_each[~pl]
+    return float(np.sum(c / (c + dr)) / N)
+
+
+def heterogeneous_fixed_optimum(r_L_each, r_int: float) -> tuple[float, tuple[int, ...]]:
+    """The best fixed configuration of robots with their own loss rates, and its PLs.
+
+    For a given n_PL, c is the same whatever robots are PLs, and a DR's share c / (c + r_L)
+    falls as its r_L rises, so the PLs should be the n_PL robots that get lost fastest
+    (exchanging a PL with a DR that gets lost faster never lowers the sum). This tries
+    every n_PL from 1 to N - 1 with those robots (ties broken by the lower index) and
+    returns the best productivity with its PLs' indices, sorted."""
+    r_L_each = np.asarray(r_L_each, dtype=float)
+    N = r_L_each.size
+    order = np.argsort(-r_L_each, kind="stable")  # fastest to get lost first
+    best, best_pl = -1.0, ()
+    for n_pl in range(1, N):
+        pl = np.zeros(N, dtype=bool)
+        pl[order[:n_pl]] = True
+        value = heterogeneous_fixed_productivity(r_L_each, pl, r_int)
+        if value > best:
+            best, best_pl = value, tuple(sorted(int(i) for i in order[:n_pl]))
+    return best, best_pl
+
+
+def heterogeneous_individual_productivity(r_L_each, tau_p_each) -> float:
+    """Individual switching of robots with their own r_L and tau_p: each robot alone
+    cycles through eq. (6), so <Pi>/N is the mean of r_p,i / (r_p,i + r_L,i)."""
+    return float(np.mean(individual_switching_productivity(np.asarray(r_L_each, dtype=float),
+                                                           np.asarray(tau_p_each, dtype=float))))
+
+
 # --- transients and stability --------------------------------------------------------------
 def collaborative_rhs(t, n, N, r_L, r_int, tau_p, r_ms):
     """Right-hand side of eq. (8) for n = (NL, L, D, P); r_ms = 0 gives fixed modes, eq. (1)."""

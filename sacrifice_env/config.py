@@ -36,6 +36,8 @@ FIX_NOISE_MAX = 100.0
 ESTIMATE_MAX = 10.0
 # failure_rate, 1/s: beyond it every robot fails within a millisecond
 FAILURE_RATE_MAX = 1e3
+# r_L_factor and tau_p_factor: robots four orders of magnitude apart are not one swarm's
+FACTOR_RANGE = (0.01, 100.0)
 
 LOSS_MODELS = ("deterministic", "poisson", "drift")
 INTERACTION_MODELS = ("periodic", "poisson", "spatial")
@@ -133,6 +135,17 @@ class SwarmConfig:
     failures: tuple[tuple[float, int], ...] = ()
     """Scheduled failures: (time, robot) pairs, seconds and robot index; the robot fails at
     the end of the step that reaches the time (0 < time <= T), each robot at most once."""
+    r_L_factor: tuple[float, ...] | None = None
+    """Heterogeneous robots (beyond the paper): robot i gets lost at rate
+    r_L * r_L_factor[i] (under deterministic loss, tau_L / r_L_factor[i] after a fix), N
+    factors in [0.01, 100]. Not with loss="drift", whose errors come from the trajectories.
+    A config with this or ``tau_p_factor`` adds each robot's two factors to its observation
+    (the columns of ``TYPE_FIELDS``, 1 where a factor is not given): a robot knows its own
+    navigation and re-localization, as it knows its dp0. None: every robot has r_L."""
+    tau_p_factor: tuple[float, ...] | None = None
+    """Heterogeneous robots: robot i's PL_dagger lasts tau_p * tau_p_factor[i] (its mean,
+    under exponential durations), N factors in [0.01, 100]. The interaction window (2 tau_p
+    when ``tau_window`` is None) stays one for the swarm. None: every robot has tau_p."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -204,6 +217,11 @@ class SwarmConfig:
         _check_real(self, "estimate_noise", low=0.0, high=ESTIMATE_MAX)
         _check_real(self, "failure_rate", low=0.0, high=FAILURE_RATE_MAX)
         self._check_failures()
+        self._check_factor("r_L_factor")
+        self._check_factor("tau_p_factor")
+        if self.r_L_factor is not None and self.loss == "drift":
+            raise ValueError("r_L_factor needs a loss model with a rate (deterministic or "
+                             "poisson); loss='drift' takes its errors from the trajectories")
         self._check_spatial()
         memory.check_config(self)
         if self.preset is not None and self.preset not in PRESETS:
@@ -319,6 +337,53 @@ class SwarmConfig:
         if len(set(robots)) != len(robots):
             raise ValueError(f"failures={value!r}: a robot fails at most once")
         object.__setattr__(self, "failures", tuple(sorted(checked)))
+
+    def _check_factor(self, name: str) -> None:
+        value = getattr(self, name)
+        if value is None:
+            return
+        low, high = FACTOR_RANGE
+        if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != self.N:
+            raise ValueError(f"{name}={value!r} out of range: must be None or exactly N={self.N} "
+                             f"factors in [{low:g}, {high:g}]")
+        for i, v in enumerate(value):
+            if not _is_real(v) or not low <= v <= high:
+                raise ValueError(f"{name}[{i}]={v!r} out of range: must be a finite float in "
+                                 f"[{low:g}, {high:g}]")
+            if name == "tau_p_factor" and not TAU_P_RANGE[0] <= self.tau_p * v <= TAU_P_RANGE[1]:
+                raise ValueError(f"tau_p_factor[{i}]={v!r} out of range: tau_p * factor must be "
+                                 f"in [{TAU_P_RANGE[0]:g}, {TAU_P_RANGE[1]:g}] s")
+        object.__setattr__(self, name, tuple(float(v) for v in value))
+
+    @property
+    def heterogeneous(self) -> bool:
+        """True when robots differ in r_L or tau_p (``r_L_factor`` or ``tau_p_factor``)."""
+        return self.r_L_factor is not None or self.tau_p_factor is not None
+
+    @property
+    def r_L_per_agent(self) -> tuple[float, ...]:
+        """Each robot's rate of getting lost, 1/s."""
+        factors = self.r_L_factor or (1.0,) * self.N
+        return tuple(self.r_L * f for f in factors)
+
+    @property
+    def tau_p_per_agent(self) -> tuple[float, ...]:
+        """Each robot's PL_dagger duration (mean, under exponential durations), seconds."""
+        factors = self.tau_p_factor or (1.0,) * self.N
+        return tuple(self.tau_p * f for f in factors)
+
+    @property
+    def obs_fields(self) -> tuple[str, ...]:
+        """The columns of this config's observations: ``OBS_FIELDS``, then ``TYPE_FIELDS``
+        for heterogeneous robots."""
+        from .state import OBS_FIELDS, TYPE_FIELDS
+
+        return OBS_FIELDS + TYPE_FIELDS if self.heterogeneous else OBS_FIELDS
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of one robot's observation, ``len(obs_fields)``."""
+        return len(self.obs_fields)
 
     @property
     def fails(self) -> bool:
@@ -438,6 +503,22 @@ class SwarmConfig:
         """tau_L in steps (not rounded): a DR is lost once its age in steps exceeds this."""
         q = self.tau_L / self.dt
         return float(round(q)) if _near_int(q) else q
+
+    @property
+    def tau_L_steps_per_agent(self) -> tuple[float, ...]:
+        """Each robot's tau_L in steps, as :attr:`tau_L_steps` (``r_L_factor`` divides it)."""
+        if self.r_L_factor is None:
+            return (self.tau_L_steps,) * self.N
+        out = []
+        for f in self.r_L_factor:
+            q = self.tau_L / f / self.dt
+            out.append(float(round(q)) if _near_int(q) else q)
+        return tuple(out)
+
+    @property
+    def tau_p_steps_per_agent(self) -> tuple[int, ...]:
+        """Steps each robot's deterministic PL_dagger lasts, as :attr:`tau_p_steps`."""
+        return tuple(max(1, steps_for(t, self.dt)) for t in self.tau_p_per_agent)
 
     @property
     def dp0_per_agent(self) -> tuple[float, ...]:

@@ -132,6 +132,17 @@ class Simulator:
         self._window_max = torch.iinfo(self._window_dtype).max
         self._neg_inv_dp0 = -1.0 / dp0
         self._progress_per_step = cfg.dt / cfg.tau_p
+        # heterogeneous robots: each robot's PL_dagger progress and duration, and the
+        # factors it observes
+        self._tau_p = None
+        self._types = None
+        if cfg.tau_p_factor is not None:
+            tau_p = torch.tensor(cfg.tau_p_per_agent, dtype=torch.float64)
+            self._progress_per_step = (cfg.dt / tau_p).to(torch.float32).to(self.device)
+            self._tau_p = tau_p.to(torch.float32).to(self.device)
+        if cfg.heterogeneous:
+            factors = [cfg.r_L_factor or (1.0,) * cfg.N, cfg.tau_p_factor or (1.0,) * cfg.N]
+            self._types = torch.tensor(factors, dtype=torch.float32, device=self.device).T
         self._code_features = _CODE_FEATURES.to(self.device)
         self._code_one_hot = _CODE_ONE_HOT.to(self.device)
         self._random_start = cfg.initial_state == "random"
@@ -294,7 +305,12 @@ class Simulator:
         """All the randomness of the next step, for every swarm of ``state``."""
         B, N = state.batch_size, self.cfg.N
         loss = self.loss_model.draw(B, generator)
-        if self._exponential_pd:
+        if self._exponential_pd and self._tau_p is not None:
+            seconds = torch.empty((B, N), device=self.device).exponential_(
+                1.0, generator=generator
+            ).mul_(self._tau_p)
+            pd_steps = seconds.div_(self.cfg.dt).ceil_().clamp_(min=1)
+        elif self._exponential_pd:
             seconds = torch.empty((B, N), device=self.device).exponential_(
                 self.cfg.r_p, generator=generator
             )
@@ -302,7 +318,9 @@ class Simulator:
         else:
             pd_steps = self._pd_fixed.get(B)
             if pd_steps is None:
-                pd_steps = torch.full((B, N), float(self.cfg.tau_p_steps), device=self.device)
+                steps = torch.tensor(self.cfg.tau_p_steps_per_agent, dtype=torch.float32,
+                                     device=self.device)
+                pd_steps = steps.repeat(B, 1)
                 self._pd_fixed[B] = pd_steps
         a, b, valid = self.interaction_model.draw(state, generator)
         if not self._spatial and a.shape[1] > self._window_max:
@@ -542,16 +560,20 @@ class Simulator:
         return float(per_step) / self.cfg.dt
 
     def observation_high(self) -> torch.Tensor:
-        """(OBS_DIM,) float32 upper bounds of the observation, on the CPU (every lower bound
+        """(obs_dim,) float32 upper bounds of the observation, on the CPU (every lower bound
         is 0): 1, but :attr:`rate_high` for the two rates, one float32 step above it since
-        the core's float32 division may round up."""
-        high = torch.ones(OBS_DIM, dtype=torch.float32)
+        the core's float32 division may round up, and the largest factor of the swarm for
+        the columns of ``TYPE_FIELDS``."""
+        high = torch.ones(self.cfg.obs_dim, dtype=torch.float32)
         rate = torch.tensor(self.rate_high, dtype=torch.float32)
         high[list(_RATE_COLUMNS)] = torch.nextafter(rate, torch.tensor(torch.inf))
+        if self._types is not None:
+            high[OBS_DIM:] = self._types.max(dim=0).values.cpu()
         return high
 
     def observe(self, state: SwarmState, code: torch.Tensor | None = None) -> torch.Tensor:
-        """B x N x OBS_DIM float32 observations, in the order of :data:`OBS_FIELDS`.
+        """B x N x obs_dim float32 observations, in the order of the config's
+        ``obs_fields`` (:data:`OBS_FIELDS`, then ``TYPE_FIELDS`` for heterogeneous robots).
 
         ``code`` is :meth:`agent_state`, when the caller has it already."""
         if code is None:
@@ -574,6 +596,8 @@ class Simulator:
             self.rates(state).transpose(1, 2),
             time_frac,
         )
+        if self._types is not None:
+            parts += (self._types.expand(B, N, 2),)
         return torch.cat(parts, dim=2)
 
     def action_mask(self, state: SwarmState) -> torch.Tensor:
@@ -594,7 +618,7 @@ class Simulator:
     def global_state(
         self, state: SwarmState, obs: torch.Tensor | None = None, code: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """B x (N * OBS_DIM + 4) float32: every robot's observation, then the fraction of
+        """B x (N * obs_dim + 4) float32: every robot's observation, then the fraction of
         the swarm in each AgentState (for centralized critics)."""
         if code is None:
             code = self.agent_state(state)

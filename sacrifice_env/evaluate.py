@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from . import analytic
 from .config import SwarmConfig
-from .core import OBS_DIM, AgentState, Simulator
+from .core import AgentState, Simulator
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ def evaluate(
     code = sim.agent_state(state)
     unfilled = None
     if not getattr(policy, "reads_observation", True):
-        unfilled = torch.empty((runs, config.N, OBS_DIM), device=sim.device)
+        unfilled = torch.empty((runs, config.N, config.obs_dim), device=sim.device)
     steps = tqdm(range(n), desc=getattr(policy, "name", "policy"), unit="step", leave=False,
                  disable=not progress, mininterval=0.5)
     with torch.inference_mode():
@@ -156,10 +156,20 @@ def predict(policy, config: SwarmConfig) -> float:
         )
     if name in ("fixed", "optimal_fixed"):
         n_pl = policy.initial_pl(c)
+        if c.r_L_factor is not None:  # heterogeneous robots: which robots are PLs matters
+            pl = np.zeros(c.N, dtype=bool)
+            pl[list(n_pl) if isinstance(n_pl, tuple) else list(range(n_pl))] = True
+            return analytic.heterogeneous_fixed_productivity(c.r_L_per_agent, pl, c.r_int)
         n_pl = len(n_pl) if isinstance(n_pl, tuple) else n_pl
         return float(analytic.fixed_mode_productivity(c.N, n_pl, c.r_L, c.r_int))
     if name == "individual":
+        if c.heterogeneous:
+            return analytic.heterogeneous_individual_productivity(c.r_L_per_agent,
+                                                                  c.tau_p_per_agent)
         return float(analytic.individual_switching_productivity(c.r_L, c.tau_p))
+    if c.heterogeneous:
+        raise ValueError(f"no mean-field prediction for policy {name!r} with heterogeneous "
+                         "robots (eq. 7 assumes one r_L and one tau_p)")
     if name == "adaptive":
         return float(analytic.adaptive_productivity(c.N, c.r_L, c.r_int, c.tau_p, policy.alpha))
     raise ValueError(f"no mean-field prediction for policy {name!r}")

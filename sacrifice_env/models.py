@@ -56,6 +56,9 @@ class DeterministicLoss:
 
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         self._L = cfg.tau_L_steps
+        if cfg.r_L_factor is not None:  # heterogeneous robots: one tau_L each, (N,)
+            self._L = torch.tensor(cfg.tau_L_steps_per_agent, dtype=torch.float32,
+                                   device=const.err_thresh.device)
         self._thresh = const.err_thresh
         self._max_ratio = self.MAX_ERR_OVER_DP0 / -math.log1p(-cfg.gamma_thresh)
         self._noisy = cfg.fix_noise > 0
@@ -96,6 +99,9 @@ class PoissonLoss:
 
     def __init__(self, cfg: SwarmConfig, const: Constants) -> None:
         self._p = -math.expm1(-cfg.r_L * cfg.dt)
+        if cfg.r_L_factor is not None:  # heterogeneous robots: one chance each, (N,)
+            rates = torch.tensor(cfg.r_L_per_agent, dtype=torch.float64)
+            self._p = (-torch.expm1(-rates * cfg.dt)).to(torch.float32).to(const.err_thresh.device)
         self._thresh = const.err_thresh
         self._jump = 2.0 * const.err_thresh
         self._N = cfg.N

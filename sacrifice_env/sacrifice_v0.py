@@ -27,7 +27,7 @@ tests and TorchRL's ``PettingZooWrapper(use_mask=True)``).
 
 Observation space
 -----------------
-``Box(float32, shape=(9,))``, per robot:
+``Box(float32, shape=(9,))`` (the paper's scenarios), per robot:
 
 =====  ====================  ==========  ==============================================
 index  name                  range       meaning
@@ -43,6 +43,10 @@ index  name                  range       meaning
                                          PL_dagger, counted for both), per second
 8      time_fraction         [0, 1]      t / T
 =====  ====================  ==========  ==============================================
+
+Heterogeneous robots (``r_L_factor`` or ``tau_p_factor``, beyond the paper) add two
+columns, ``TYPE_FIELDS``: 9 ``r_L_factor`` and 10 ``tau_p_factor``, the robot's own factors
+(1 where the config gives none), bounded by the swarm's largest; the space is then (11,).
 
 The windowed rates divide the count by the time the window covers so far,
 min(t, tau_window); both are 0 at t = 0. Their bound R is finite and comes from the config
@@ -153,7 +157,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from . import render
 from .config import DEFAULT_PRESET, make_config
-from .core import OBS_DIM, AgentState, Simulator, check_seed
+from .core import AgentState, Simulator, check_seed
 
 _STATE_CHARS = {
     AgentState.DR_NotLost: "n",
@@ -161,7 +165,6 @@ _STATE_CHARS = {
     AgentState.PL_dagger: "d",
     AgentState.PL: "P",
 }
-_OBS_LOW = np.zeros(OBS_DIM, dtype=np.float32)
 
 
 class SacrificeParallelEnv(ParallelEnv):
@@ -202,7 +205,7 @@ class SacrificeParallelEnv(ParallelEnv):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         obs_high = self.sim.observation_high().numpy()
-        self._obs_space = gymnasium.spaces.Box(_OBS_LOW, obs_high, dtype=np.float32)
+        self._obs_space = gymnasium.spaces.Box(np.zeros_like(obs_high), obs_high, dtype=np.float32)
         if self.dict_observations:
             # the layout of PettingZoo's own masked envs (the classic games)
             self._obs_space = gymnasium.spaces.Dict({

@@ -37,6 +37,9 @@ OBS_FIELDS = (
 """Order of the per-robot observation vector."""
 
 OBS_DIM = len(OBS_FIELDS)
+TYPE_FIELDS = ("r_L_factor", "tau_p_factor")
+"""Columns a heterogeneous config (``SwarmConfig.r_L_factor`` or ``tau_p_factor``) adds
+after ``OBS_FIELDS``: the robot's own factors."""
 
 
 @dataclass

@@ -2,9 +2,10 @@
 
 Keys, as TorchRL's multi-agent envs (VmasEnv) lay them out:
 
-- ``("agents", "observation")`` (B, N, OBS_DIM) float32, the order of ``OBS_FIELDS``;
+- ``("agents", "observation")`` (B, N, D) float32, the order of the config's ``obs_fields``
+  (``OBS_FIELDS``, D = OBS_DIM, then ``TYPE_FIELDS`` for heterogeneous robots);
 - ``("agents", "action_mask")`` (B, N, 2) bool, switch forbidden in PL_dagger;
-- ``"state"`` (B, N * OBS_DIM + 4) float32, the global state for centralized critics;
+- ``"state"`` (B, N * D + 4) float32, the global state for centralized critics;
 - ``("agents", "action")`` (B, N) int64, 0 keep, 1 switch (Categorical(2));
 - ``("agents", "reward")`` (B, N, 1) float32, the team (or individual) reward of the core;
 - ``"done"``, ``"terminated"``, ``"truncated"`` (B, 1) and the same under ``"agents"``
@@ -33,7 +34,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from .config import SwarmConfig, make_config
-from .core import OBS_DIM, Simulator, check_seed
+from .core import Simulator, check_seed
 
 
 class SacrificeEnv(EnvBase):
@@ -70,11 +71,12 @@ class SacrificeEnv(EnvBase):
         B, N = self.batch_size[0], self.config.N
         dev = self.device
         high = self.sim.observation_high()
+        D = high.numel()  # obs_dim: OBS_DIM, or more with heterogeneous robots
         state_high = torch.cat([high.repeat(N), torch.ones(4)])
         self.observation_spec = Composite(
             agents=Composite(
-                observation=Bounded(low=torch.zeros(B, N, OBS_DIM), high=high.expand(B, N, OBS_DIM),
-                                    shape=(B, N, OBS_DIM), dtype=torch.float32, device=dev),
+                observation=Bounded(low=torch.zeros(B, N, D), high=high.expand(B, N, D),
+                                    shape=(B, N, D), dtype=torch.float32, device=dev),
                 action_mask=Categorical(n=2, shape=(B, N, 2), dtype=torch.bool, device=dev),
                 shape=(B, N),
             ),

@@ -42,6 +42,11 @@ CONFIGS = {
     "failures_scheduled": dict(preset="meanfield", T=25.0, initial_pl=3,
                                failures=((2.0, 0), (5.0, 7), (5.0, 8), (20.0, 29))),
     "failures_dict": dict(preset="paper_abm", T=2.0, failure_rate=2.0, dict_observations=True),
+    # heterogeneous robots: two more observation columns
+    "heterogeneous": dict(preset="paper_abm", T=2.0, N=4, r_L_factor=(0.5, 1.0, 2.0, 4.0),
+                          tau_p_factor=(2.0, 1.0, 0.5, 0.25)),
+    "heterogeneous_meanfield": dict(preset="meanfield", T=50.0, N=6, pl_dagger="exponential",
+                                    r_L_factor=(0.5, 2.0) * 3, dict_observations=True),
     # the conventions of third-party trainers: the mask in a dict observation, the episode
     # length as PettingZoo's max_cycles
     "dict_observations": dict(preset="meanfield", N=6, T=50.0, initial_pl=2, tau_p=5.0,
@@ -68,7 +73,7 @@ def test_parallel_api(name):
 
 @pytest.mark.parametrize("name", ["paper_abm", "meanfield", "initial_pl", "individual",
                                   "random_r_int", "dict_observations", "failures",
-                                  "failures_scheduled"])
+                                  "failures_scheduled", "heterogeneous"])
 def test_aec_api(name):
     with warnings_as_errors():
         api_test(aec_env(**CONFIGS[name]), num_cycles=300)

@@ -96,6 +96,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         cfg, train_cfg = _configs(args)
     except ValueError as err:
         parser.error(str(err))
+    if cfg.obs_fields != train_cfg.obs_fields:
+        parser.error("--train-set: the training config's observations "
+                     f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "
+                     f"({len(cfg.obs_fields)}): give r_L_factor / tau_p_factor to both or neither")
     if args.mappo and args.critic_input != "agent" and "individual" in (cfg.reward,
                                                                          train_cfg.reward):
         parser.error(f"--critic-input {args.critic_input} gives every robot one value, but "
@@ -147,7 +151,7 @@ def train(args: Args) -> list[dict]:
     cfg, train_cfg = _configs(args)
     per_decision = decision_steps(args, cfg.dt)
     env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision)
-    actor, critic = build_modules(cfg.N, args, cfg.window)
+    actor, critic = build_modules(cfg.N, args, cfg.window, train_cfg.obs_fields)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy,
                        normalize_advantage=args.advantage_norm == "batch")

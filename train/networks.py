@@ -14,18 +14,25 @@ from sacrifice_env import OBS_DIM, OBS_FIELDS
 from .args import Args
 
 RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
-# the actor's inputs: everything but the time, so that the learned rule is stationary like
-# every baseline's and does not depend on the episode length it was trained with
-ACTOR_COLUMNS = [i for i, name in enumerate(OBS_FIELDS) if name != "time_fraction"]
+
+
+def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
+    """The actor's inputs: everything but the time, so that the learned rule is stationary
+    like every baseline's and does not depend on the episode length it was trained with
+    (a heterogeneous config's robot factors included)."""
+    return [i for i, name in enumerate(obs_fields) if name != "time_fraction"]
+
+
+ACTOR_COLUMNS = actor_columns()
 
 
 class SwarmMeanCritic(nn.Module):
     """A centralised value from the swarm's mean (scaled) observation: an MLP on the
     mean over robots, the one value given to every robot, (..., N, 1)."""
 
-    def __init__(self, hidden: int) -> None:
+    def __init__(self, hidden: int, obs_dim: int = OBS_DIM) -> None:
         super().__init__()
-        self.mlp = MLP(in_features=OBS_DIM, out_features=1, depth=2, num_cells=hidden,
+        self.mlp = MLP(in_features=obs_dim, out_features=1, depth=2, num_cells=hidden,
                        activation_class=nn.Tanh)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -38,9 +45,9 @@ class AgentStateCritic(nn.Module):
     mean one, (..., N, 1): the agent-specific global state of MAPPO, for rewards that
     differ between robots (``reward="individual"``)."""
 
-    def __init__(self, hidden: int) -> None:
+    def __init__(self, hidden: int, obs_dim: int = OBS_DIM) -> None:
         super().__init__()
-        self.mlp = MLP(in_features=2 * OBS_DIM, out_features=1, depth=2, num_cells=hidden,
+        self.mlp = MLP(in_features=2 * obs_dim, out_features=1, depth=2, num_cells=hidden,
                        activation_class=nn.Tanh)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -69,13 +76,16 @@ def rate_scale(args: Args, window: float) -> float:
     return window if args.obs_scale == "count" else 1.0
 
 
-def build_modules(N: int, args: Args, window: float = 1.0):
+def build_modules(N: int, args: Args, window: float = 1.0,
+                  obs_fields: tuple[str, ...] = OBS_FIELDS):
     """Actor and critic; ``window`` is the config's tau_window (s), which the "count"
-    observation scaling multiplies the rates by."""
+    observation scaling multiplies the rates by; ``obs_fields`` the config's observation
+    columns (``SwarmConfig.obs_fields``)."""
     scale = rate_scale(args, window)
+    columns, obs_dim = actor_columns(obs_fields), len(obs_fields)
     torch.manual_seed(args.seed)
     policy_mlp = MultiAgentMLP(
-        n_agent_inputs=len(ACTOR_COLUMNS), n_agent_outputs=2, n_agents=N, centralised=False,
+        n_agent_inputs=len(columns), n_agent_outputs=2, n_agents=N, centralised=False,
         share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
     # start from a rule that rarely switches: a uniform one throws the swarm into PL_dagger
     # half of the steps, which teaches nothing about the states that matter
@@ -83,7 +93,7 @@ def build_modules(N: int, args: Args, window: float = 1.0):
         last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
         logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
         policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
-    actor_net = nn.Sequential(ObsScale(ACTOR_COLUMNS, scale), policy_mlp)
+    actor_net = nn.Sequential(ObsScale(columns, scale), policy_mlp)
     if args.action_mask:
         dist_keys = {"logits": ("agents", "logits"), "mask": ("agents", "action_mask")}
         dist_class = MaskedCategorical
@@ -99,12 +109,12 @@ def build_modules(N: int, args: Args, window: float = 1.0):
     # robot from its own observation and the swarm's mean; IPPO: each robot's own
     # observation
     if args.mappo and args.critic_input == "mean":
-        value_net = SwarmMeanCritic(args.hidden)
+        value_net = SwarmMeanCritic(args.hidden, obs_dim)
     elif args.mappo and args.critic_input == "agent":
-        value_net = AgentStateCritic(args.hidden)
+        value_net = AgentStateCritic(args.hidden, obs_dim)
     else:
         value_net = MultiAgentMLP(
-            n_agent_inputs=OBS_DIM, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
+            n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
             share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
     critic_net = nn.Sequential(ObsScale(rate_scale=scale), value_net)
     critic = TensorDictModule(critic_net, in_keys=[("agents", "observation")],

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from baselines import Policy
-from sacrifice_env import SwarmConfig
+from sacrifice_env import OBS_FIELDS, TYPE_FIELDS, SwarmConfig
 
 from . import files
 from .args import decision_steps, saved_args
@@ -73,7 +73,10 @@ class LearnedPolicy(ActorPolicy):
         try:
             N, dt = int(self.config["N"]), float(self.config["dt"])
             window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
-            actor, _ = build_modules(N, self.args, window)
+            heterogeneous = any(self.config.get(k) is not None
+                                for k in ("r_L_factor", "tau_p_factor"))
+            actor, _ = build_modules(N, self.args, window,
+                                     OBS_FIELDS + TYPE_FIELDS if heterogeneous else OBS_FIELDS)
             files.load_into(actor, saved["actor"], path, "the actor")
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0]
