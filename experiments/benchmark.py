@@ -19,6 +19,7 @@ reported as not applicable.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -44,10 +45,23 @@ QUICK_SEARCH = dict(switch_rates=(1.0, 4.0), counts=(0.5, 2.0, 8.0), runs=1, top
                     confirm_runs=2)
 
 
+# config fields added after the suite's first references: left out of the fingerprint
+# while they hold their defaults, so that a new field leaves the references of the tasks
+# that do not use it valid (their configs behave as before it existed)
+LATER_FIELDS = ("r_L_factor", "tau_p_factor")
+
+
+def config_text(cfg) -> str:
+    """The config's repr, without the :data:`LATER_FIELDS` at their defaults."""
+    parts = [f"{f.name}={getattr(cfg, f.name)!r}" for f in dataclasses.fields(cfg)
+             if f.repr and not (f.name in LATER_FIELDS and getattr(cfg, f.name) == f.default)]
+    return f"{type(cfg).__qualname__}({', '.join(parts)})"
+
+
 def fingerprint(task: Task) -> str:
     """A short hash of everything that decides a task's scores (its config and protocol):
     references made for another protocol are not reused."""
-    text = json.dumps([repr(task.config), task.metric, task.runs, task.seed])
+    text = json.dumps([config_text(task.config), task.metric, task.runs, task.seed])
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
@@ -241,6 +255,8 @@ def print_rows(rows: list[dict]) -> None:
 
 # --- the results' table and figure (sacrifice reproduce --steps benchmark) -----------------
 GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
+TASK_TRAINED = "mappo_on_task"
+LEARNED_ROWS = ("generalist", TASK_TRAINED)
 
 
 def score_task(label: str, files: list[str], name: str, refs: dict[str, dict]) -> list[dict]:
@@ -267,15 +283,25 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
                       search_cache=str((out / "feedback_search.csv").resolve()))
     rows = [row for p in REFERENCE_POLICIES for row in reference_rows(tasks, refs, p)]
     files = sorted((out / "policies").glob(GENERALIST_GLOB))
-    if files:
-        points = [("generalist", [str(f) for f in files], t.name, refs[t.name]) for t in tasks]
-        outcomes = run_points(score_task, points, workers=workers, desc="generalist on the tasks")
+    points = [("generalist", [str(f) for f in files], t.name, refs[t.name])
+              for t in tasks if files]
+    # MAPPO trained on a task itself (train.sweep --task), scored on that task only
+    trained = {t.name: sorted((out / "policies" / "tasks").glob(f"mappo_task_{t.name}_seed*.pt"))
+               for t in tasks}
+    points += [(TASK_TRAINED, [str(f) for f in found], name, refs[name])
+               for name, found in trained.items() if found]
+    if points:
+        outcomes = run_points(score_task, points, workers=workers,
+                              desc="learned policies on the tasks")
         if report(outcomes, "task"):
-            raise RuntimeError("benchmark: the generalist failed on some tasks (above)")
+            raise RuntimeError("benchmark: a learned policy failed on some tasks (above)")
         rows += [row for o in outcomes for row in o.value]
+    on_tasks = ", ".join(f"{name} {len(found)}" for name, found in trained.items() if found)
     prov = (f"sacrifice reproduce --steps benchmark: every task of sacrifice_env.tasks, "
             f"{'quick: 2 runs a reference' if quick else 'each task its own runs and seed'}; "
-            f"generalist = {len(files)} training seeds pooled; commit {commit()}")
+            f"generalist = {len(files)} training seeds pooled"
+            + (f"; {TASK_TRAINED} = MAPPO trained on the task (seeds: {on_tasks})" if on_tasks else "")
+            + f"; commit {commit()}")
     write_atomic(out / "benchmark.csv", csv_text(rows, prov))
     _figure(out, rows, tasks)
     return rows
@@ -287,7 +313,7 @@ def _figure(out: Path, rows: list[dict], tasks: Sequence[Task]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    policies = [p for p in (*REFERENCE_POLICIES, "generalist") if any(r["policy"] == p for r in rows)]
+    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS) if any(r["policy"] == p for r in rows)]
     fig, ax = plt.subplots(figsize=(11, 4.5))
     width = 0.8 / len(policies)
     for i, p in enumerate(policies):
@@ -301,7 +327,7 @@ def _figure(out: Path, rows: list[dict], tasks: Sequence[Task]) -> None:
     ax.set_ylabel("normalised score (0 = adaptive rule, 1 = best reference)")
     ax.set_ylim(-2.05, 1.3)
     ax.legend(ncol=len(policies), fontsize=8, loc="lower left")
-    ax.set_title("The task suite: every baseline and the learned generalist (below -2 drawn at -2)")
+    ax.set_title("The task suite: every baseline and the learned policies (below -2 drawn at -2)")
     save_figure(fig, out / "benchmark.png")
     plt.close(fig)
 
@@ -310,7 +336,7 @@ def readme_section(out: Path) -> list[str]:
     """The "Beyond the paper" part of results/README.md, from ``benchmark.csv``."""
     rows = read_csv(out / "benchmark.csv")
     tasks = [t for t in TASKS.values() if any(r["task"] == t.name for r in rows)]
-    policies = [p for p in (*REFERENCE_POLICIES, "generalist") if any(r["policy"] == p for r in rows)]
+    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS) if any(r["policy"] == p for r in rows)]
     lines = [
         "## Beyond the paper: the task suite (`sacrifice benchmark`)",
         "",
@@ -367,4 +393,17 @@ def _verdict(rows: list[dict], tasks: Sequence[Task]) -> list[str]:
                  + (f" ({', '.join(above_zero)})" if above_zero else ""))
     parts.append(f"at or below the adaptive rule on {len(below)}"
                  + (f" ({', '.join(below)})" if below else ""))
-    return ["", parts[0] + " " + "; ".join(parts[1:]) + "."]
+    lines = ["", parts[0] + " " + "; ".join(parts[1:]) + "."]
+    for r in rows:
+        if r["policy"] != TASK_TRAINED or r["score"] == "nan":
+            continue
+        general = next((g for g in rows if g["task"] == r["task"]
+                        and g["policy"] == "generalist"), None)
+        versus = (f", the generalist {float(general['score']):.4f}" if general is not None
+                  and general["score"] != "nan" else "")
+        lines += ["", f"MAPPO trained on `{r['task']}` itself ({r['seed_means'].count(' ') + 1} "
+                      f"seeds): {float(r['score']):.4f} ± {float(r['ci95']):.4f}, normalised "
+                      f"{norm(r):.2f}, against the best reference ({r['best_reference']}) "
+                      f"{float(r['best_reference_score']):.4f} and the adaptive rule "
+                      f"{float(r['adaptive']):.4f}{versus}."]
+    return lines

@@ -67,6 +67,19 @@ class Task:
                      and c.collaboration == "basic")
         if not meanfield or c.fails:  # no closed form counts robots that fail
             return None
+        if c.heterogeneous:
+            if c.r_int_schedule is not None or c.fix_noise > 0 or c.estimate_bias > 0 \
+                    or c.estimate_noise > 0:
+                return None
+            # no closed form covers switching robots of different kinds; the better of the
+            # two that do (fixed PLs chosen among the fastest-lost robots, individual
+            # switching) is reached by a baseline, but a mix of both may do better
+            fixed = analytic.heterogeneous_fixed_optimum(c.r_L_per_agent, c.r_int)[0]
+            alone = analytic.heterogeneous_individual_productivity(c.r_L_per_agent,
+                                                                   c.tau_p_per_agent)
+            return Reference(max(fixed, alone), True, "the better of fixed modes and "
+                             "individual switching for mixed robots (reached; not shown "
+                             "to be the optimum over all rules)")
         if c.estimate_bias > 0 or c.estimate_noise > 0:
             # the closed forms assume robots that know when they are lost: the optimum of
             # the truth bounds what robots acting on estimates can reach
@@ -86,6 +99,8 @@ class Task:
 
 
 _REGIMES_MF = ((0, 0.3), (500, 10.0), (1000, 0.3), (1500, 10.0))
+_MIXED_R_L = (0.25, 4.0)
+_MIXED_TAU_P = (0.5, 2.0, 1.0)
 _REGIMES_ABM = ((0, 3.0), (50, 30.0), (100, 3.0), (150, 30.0))
 
 TASKS: dict[str, Task] = {t.name: t for t in (
@@ -127,6 +142,17 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     Task("failures.abm_pls", "failures", "paper_abm",
          dict(failures=tuple((100.0, i) for i in range(6))), metric="episode",
          description="robots 0-5, the PLs of a fixed configuration, fail at 100 s"),
+    # heterogeneous robots: good and poor navigators alternate (r_L / 4 and 4 r_L), and
+    # re-localization takes half, twice or once tau_p in another pattern, so that who
+    # should sacrifice depends on the robot (each robot observes its own two factors)
+    Task("heterogeneous.meanfield", "heterogeneous", "meanfield",
+         dict(r_int=3.0, r_L_factor=_MIXED_R_L * 15, tau_p_factor=_MIXED_TAU_P * 10),
+         description="r_int = 3/s, robots alternately 4 times better and worse navigators "
+                     "than tau_L = 25 s, PL_dagger 0.5, 2 or 1 tau_p: the PLs should be the "
+                     "poor navigators"),
+    Task("heterogeneous.abm", "heterogeneous", "paper_abm",
+         dict(r_L_factor=_MIXED_R_L * 15, tau_p_factor=_MIXED_TAU_P * 10),
+         description="section 5's model with the same mix of navigators and PL_dagger times"),
 )}
 """Every task of the suite, by name."""
 

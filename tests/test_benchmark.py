@@ -8,10 +8,11 @@ import math
 
 import pytest
 
-from baselines import IndividualSwitching
+from baselines import IndividualSwitching, OptimalFixed
 from experiments import benchmark
 from experiments.cli import main
 from sacrifice_env import analytic, make_config
+from sacrifice_env.evaluate import predict
 from sacrifice_env.outputs import csv_text, read_csv
 from sacrifice_env.tasks import TASKS, Task, task
 
@@ -30,7 +31,7 @@ def test_every_task_has_a_valid_config_and_its_own_seed():
         # never the results' evaluation seed (7) or the searches' (1000, 1001)
         assert t.seed not in (7, 1000, 1001) and t.runs >= 32
     assert {t.scenario for t in TASKS.values()} >= {"paper", "regimes", "noisy_fixes", "estimated",
-                                                    "failures"}
+                                                    "failures", "heterogeneous"}
 
 
 def test_task_references_follow_the_closed_forms_where_they_hold():
@@ -48,8 +49,18 @@ def test_task_references_follow_the_closed_forms_where_they_hold():
     assert not regimes.exact and regimes.value == pytest.approx((low + high) / 2)
     estimated = task("estimated.meanfield").optimum()
     assert not estimated.exact and estimated.value == pytest.approx(mf.value)
+    # mixed robots: the better of the two closed forms that hold for them, which
+    # optimal_fixed (PLs among the poor navigators) reaches here
+    mixed = task("heterogeneous.meanfield")
+    cfg = mixed.config
+    fixed = analytic.heterogeneous_fixed_optimum(cfg.r_L_per_agent, cfg.r_int)[0]
+    alone = analytic.heterogeneous_individual_productivity(cfg.r_L_per_agent, cfg.tau_p_per_agent)
+    assert mixed.optimum().exact and mixed.optimum().value == max(fixed, alone) == fixed
+    assert fixed == pytest.approx(predict(OptimalFixed(), cfg))
+    # the mix of navigators beats the homogeneous swarm's optimum with fixed PLs
+    assert fixed > task("paper.meanfield_r3").optimum().value
     for name in ("paper.abm_r10", "paper.cylinder10", "regimes.abm", "noisy_fixes.abm",
-                 "estimated.abm", "failures.meanfield", "failures.abm_pls"):
+                 "estimated.abm", "failures.meanfield", "failures.abm_pls", "heterogeneous.abm"):
         assert task(name).optimum() is None  # the mean-field model does not describe them
 
 
@@ -194,6 +205,26 @@ def test_the_results_table_and_figure_are_built_from_the_references(tmp_path, mo
     assert section[0].startswith("## Beyond the paper")
     table = [line for line in section if line.startswith("| `tiny.")]
     assert len(table) == 2 and "(0.00)" in table[0]  # the adaptive column's 0
+
+
+def test_a_policy_trained_on_a_task_is_scored_on_that_task_only(tmp_path, monkeypatch):
+    from train.mappo import parse_args, train
+
+    monkeypatch.setattr(benchmark, "TASKS", {t.name: t for t in TINY})
+    out = tmp_path / "run"
+    train(parse_args(["--preset", "meanfield", "--set", "N=6", "--set", "T=40.0",
+                      "--set", "r_int=1.0", "--num-envs", "2", "--total-iters", "1",
+                      "--out", str(out)]))
+    (tmp_path / "policies" / "tasks").mkdir(parents=True)
+    target = tmp_path / "policies" / "tasks" / "mappo_task_tiny.meanfield_seed0.pt"
+    target.write_bytes((out / "policy.pt").read_bytes())
+    rows = benchmark.build(tmp_path, quick=True, workers=1)
+    mine = [r for r in rows if r["policy"] == benchmark.TASK_TRAINED]
+    assert [(r["task"], r["runs"]) for r in mine] == [("tiny.meanfield", 3)]
+    assert "mappo_on_task = MAPPO trained on the task (seeds: tiny.meanfield 1)" in (
+        tmp_path / "benchmark.csv").read_text().splitlines()[0]
+    header = next(line for line in benchmark.readme_section(tmp_path) if line.startswith("| task"))
+    assert header.endswith("| mappo_on_task |")
 
 
 def test_the_verdict_says_where_the_generalist_beats_the_hand_rules():

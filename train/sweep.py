@@ -5,6 +5,7 @@
     .venv/bin/python -m train.sweep --preset cylinder10   # paper section 6.2, MAPPO
     .venv/bin/python -m train.sweep --generalist          # one MAPPO for every r_int
     .venv/bin/python -m train.sweep --dilemma             # individual rewards (scenario 6)
+    .venv/bin/python -m train.sweep --task heterogeneous.meanfield   # a task of the suite
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
@@ -14,7 +15,8 @@ from its last checkpoint, so the command can be stopped and started again at any
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
 are ``mappo_meanfield_general_seed<s>``; the individual-reward runs of the sacrifice
-dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``. Evaluating the trained policies is part of
+dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of the suite
+are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the trained policies is part of
 ``sacrifice reproduce`` (``experiments.learned`` and ``experiments.hardware``).
 """
 
@@ -98,9 +100,37 @@ DILEMMA_FLAGS = {"mappo": ["--set", "reward=individual", "--critic-input", "agen
                  "ippo": ["--set", "reward=individual"]}
 
 
-def settings(algo: str, preset: str, r_int: float | None = None, reward: str = "team") -> list[str]:
+# Policies trained on one task of the suite (issue #14): MAPPO with its preset's recipe on
+# the task's config, which `sacrifice benchmark` scores on that task beside the generalist.
+# heterogeneous.meanfield: can a policy that reads each robot's factors pick who sacrifices?
+TASK_RUNS = ("heterogeneous.meanfield",)
+TASK_PREFIX = "task:"
+
+
+def task_point(name: str) -> str:
+    """The sweep's r_int slot of a run trained on the suite's task ``name``."""
+    return TASK_PREFIX + name
+
+
+def _task_of(r_int) -> str | None:
+    return r_int[len(TASK_PREFIX):] if isinstance(r_int, str) and r_int.startswith(TASK_PREFIX) else None
+
+
+def settings(algo: str, preset: str, r_int: float | str | None = None,
+             reward: str = "team") -> list[str]:
     """train.mappo's flags for one (algorithm, preset, r_int, reward) of the sweep (a later
-    flag overrides an earlier one)."""
+    flag overrides an earlier one); ``r_int`` is :func:`task_point` for a task's run."""
+    name = _task_of(r_int)
+    if name is not None:
+        from sacrifice_env.tasks import task
+
+        fields = task(name).fields
+        flags = [*RECIPE[preset], *SHARED, *COMMON]
+        for key, value in fields.items():
+            flags += ["--set", f"{key}={value!r}"]
+        if "T" in fields:  # whole episodes of the task's own length
+            flags += ["--train-T", f"{fields['T']!r}"]
+        return flags
     if r_int == GENERAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
     if reward == INDIVIDUAL:
@@ -113,6 +143,8 @@ def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
              reward: str = "team") -> str:
     if r_int == GENERAL:
         return f"{algo}_{preset}_{GENERAL}_seed{seed}"
+    if _task_of(r_int) is not None:
+        return f"{algo}_task_{_task_of(r_int)}_seed{seed}"
     if r_int is None:
         return f"{algo}_{preset}_seed{seed}"
     tag = f"_{INDIVIDUAL}" if reward == INDIVIDUAL else ""
@@ -123,15 +155,15 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
                 work: Path, extra: list[str] = (), reward: str = "team") -> Path:
     """Train one point (or resume it) and copy its policy into ``policies``."""
     name = run_name(algo, preset, r_int, seed, reward)
-    if r_int is None:
-        policies = policies / preset
+    if r_int is None or _task_of(r_int) is not None:
+        policies = policies / (preset if r_int is None else "tasks")
         policies.mkdir(parents=True, exist_ok=True)
     target = policies / f"{name}.pt"
     if target.exists():
         return target
     out = work / name
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
-    if r_int is not None and r_int != GENERAL:
+    if r_int is not None and r_int != GENERAL and _task_of(r_int) is None:
         argv += ["--set", f"r_int={r_int!r}"]
     argv += [*settings(algo, preset, r_int, reward), *extra]
     if algo == "ippo":
@@ -184,6 +216,9 @@ def main(argv=None) -> int:
                         help="only these r_int values of the grid")
     parser.add_argument("--generalist", action="store_true",
                         help="only the generalists (one MAPPO policy for every r_int)")
+    parser.add_argument("--task", nargs="+", metavar="NAME", choices=TASK_RUNS, default=None,
+                        help="only MAPPO on these tasks of the suite (choices: "
+                             f"{', '.join(TASK_RUNS)}), in results/policies/tasks/")
     parser.add_argument("--dilemma", action="store_true",
                         help="only the individual-reward runs of the sacrifice dilemma "
                              f"(meanfield r_int {', '.join(f'{r:g}' for r in DILEMMA['meanfield'])}, "
@@ -213,12 +248,21 @@ def main(argv=None) -> int:
     if args.r_int is None:
         points += [("mappo", p, GENERAL, s, "team") for p in presets if p in GENERALIST
                    for s in args.seeds if "mappo" in (args.algo or ALGOS)]
-    if args.generalist and args.dilemma:
-        parser.error("--generalist and --dilemma each select a part of the sweep: give one")
+    if args.r_int is None and "mappo" in (args.algo or ALGOS):
+        from sacrifice_env.tasks import task
+
+        points += [("mappo", task(name).preset, task_point(name), s, "team")
+                   for name in TASK_RUNS for s in args.seeds
+                   if task(name).preset in presets]
+    if sum((args.generalist, args.dilemma, args.task is not None)) > 1:
+        parser.error("--generalist, --dilemma and --task each select a part of the sweep: "
+                     "give one")
     if args.generalist:
         points = [pt for pt in points if pt[2] == GENERAL]
     if args.dilemma:
         points = [pt for pt in points if pt[4] == INDIVIDUAL]
+    if args.task is not None:
+        points = [pt for pt in points if _task_of(pt[2]) in args.task]
     if args.r_int is not None and not points:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
     # absolute paths: a Ray worker need not start in this folder
