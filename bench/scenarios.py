@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/scenarios.py [--repeats 7] [--steps 2000] [--threads 1]
 
-For every scenario of issue #14 that the core has, the batched core's time per step and
+For every scenario task of the suite (``sacrifice_env.tasks``), the batched core's time per step and
 observation (B swarms of N = 30, random switching at 1% a step) on its base preset with and without the
 scenario's fields, as medians of ``--repeats`` interleaved runs, and their ratio. The runs
 alternate between the two configs so that a drift in the machine's speed hits both.
@@ -18,20 +18,11 @@ import time
 import torch
 
 from sacrifice_env import Simulator, make_config
+from sacrifice_env.tasks import TASKS
 
-# (scenario, base preset, its fields): the suite's settings of each scenario
-SCENARIOS = (
-    ("regimes", "meanfield", dict(T=2000.0, r_int_schedule=((0, 0.3), (500, 10.0),
-                                                            (1000, 0.3), (1500, 10.0)))),
-    ("regimes", "paper_abm", dict(r_int_schedule=((0, 3.0), (50, 30.0), (100, 3.0),
-                                                  (150, 30.0)))),
-    ("noisy_fixes", "meanfield", dict(fix_noise=0.5)),
-    ("noisy_fixes", "paper_abm", dict(fix_noise=0.3)),
-    ("estimated", "meanfield", dict(estimate_bias=0.5, estimate_noise=0.2)),
-    ("estimated", "paper_abm", dict(estimate_bias=0.3, estimate_noise=0.05)),
-    ("failures", "meanfield", dict(failure_rate=4e-4)),
-    ("failures", "paper_abm", dict(failures=tuple((100.0, i) for i in range(6)))),
-)
+# (scenario, base preset, its fields): the settings of the suite's scenario tasks
+SCENARIOS = tuple((t.scenario, t.preset, t.fields) for t in TASKS.values()
+                  if t.scenario != "paper")
 
 
 def seconds_per_step(cfg, B: int, steps: int, seed: int = 0) -> float:
@@ -60,11 +51,11 @@ def main() -> None:
     print(f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
           f"{torch.get_num_threads()} thread(s), {args.steps} steps a run, median of "
           f"{args.repeats}")
-    print(f"{'scenario':12s} {'preset':10s} {'B':>5s} {'paper us/step':>14s} "
+    print(f"{'scenario':13s} {'preset':10s} {'B':>5s} {'paper us/step':>14s} "
           f"{'scenario us/step':>17s} {'ratio':>6s}")
     for name, preset, fields in SCENARIOS:
-        # the base keeps T, so that both reset equally often
-        base = make_config(preset, **{k: v for k, v in fields.items() if k == "T"})
+        # the base keeps T and r_int, so that both reset equally often and meet as often
+        base = make_config(preset, **{k: v for k, v in fields.items() if k in ("T", "r_int")})
         scenario = make_config(preset, **fields)
         for B in args.batch:
             seconds_per_step(base, B, 50)  # warm up
@@ -73,7 +64,7 @@ def main() -> None:
                 for key, cfg in (("paper", base), ("scenario", scenario)):
                     times[key].append(seconds_per_step(cfg, B, args.steps))
             p, s = (statistics.median(times[k]) * 1e6 for k in ("paper", "scenario"))
-            print(f"{name:12s} {preset:10s} {B:5d} {p:14.1f} {s:17.1f} {s / p:6.3f}")
+            print(f"{name:13s} {preset:10s} {B:5d} {p:14.1f} {s:17.1f} {s / p:6.3f}")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ index  name                  range       meaning
 2      mode_DR               {0, 1}      one-hot mode
 3      mode_PL_dagger        {0, 1}
 4      mode_PL               {0, 1}
-5      pl_dagger_progress    [0, 1]      time spent in PL_dagger / tau_p (capped at 1)
+5      pl_dagger_progress    [0, 1]      time spent in PL_dagger / its tau_p (capped at 1)
 6      rate_all              [0, R]      interactions in the last tau_window, per second
 7      rate_effective        [0, R]      effective interactions (a DR with a PL or
                                          PL_dagger, counted for both), per second
@@ -112,14 +112,15 @@ dict_observations=False, **fields)``: ``max_cycles`` or any field
 of :class:`~sacrifice_env.config.SwarmConfig` (``N, dt, T, gamma_thresh, dp0, loss, r_L
 or tau_L, interactions, r_int or tau_int, collaboration, tau_p, pl_dagger, tau_window,
 initial_pl, reward, initial_state, random_pl_max, r_int_range, r_int_schedule, fix_noise,
-estimate_bias, estimate_noise, failure_rate, failures``, and for
+estimate_bias, estimate_noise, failure_rate, failures, r_L_factor, tau_p_factor``, and for
 the spatial model ``trajectories, placement, sensor_height, sensing_range, body_radius,
 detection_rate, comm_off``) overrides the preset. ``r_int_schedule=((0, 0.3), (300, 10))``
 changes r_int during the episode (piecewise constant, well-mixed interactions only); the
 robots do not observe r_int, only its effect on their windowed rates. ``fix_noise``
 leaves a residual error after each fix; ``estimate_bias`` and ``estimate_noise`` make the
 observation's ``gamma`` and ``lost`` an estimate of the robot's error (the infos' ``state``
-stays the truth). With
+stays the truth). ``r_L_factor`` and ``tau_p_factor`` give each robot its own loss rate
+and PL_dagger time, and two more observation columns with its own factors. With
 ``placement="random"`` every ``reset`` draws a new placement of the trajectories (an angle
 about the axis and a shift along it per robot) from the env's generator.
 
@@ -139,8 +140,9 @@ Version history
   int8 array, which kept ``json.dumps(infos)`` from working). Then, beyond the paper:
   ``r_int_schedule`` (changing interaction regimes), ``fix_noise`` (noisy fixes) and
   ``estimate_bias`` / ``estimate_noise`` (estimated disorientation) and ``failure_rate`` /
-  ``failures`` (agents that fail are terminated and leave), whose defaults keep every
-  earlier scenario as it was.
+  ``failures`` (agents that fail are terminated and leave) and ``r_L_factor`` /
+  ``tau_p_factor`` (heterogeneous robots, with an (11,) observation space), whose defaults
+  keep every earlier scenario as it was.
 """
 
 from __future__ import annotations

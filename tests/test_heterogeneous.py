@@ -231,10 +231,18 @@ def test_training_on_heterogeneous_robots_gives_an_actor_that_reads_the_factors(
     other = obs.clone()
     other[..., OBS_DIM] += 1.0  # another r_L factor
     assert not torch.equal(policy._net(obs), policy._net(other))
-    # a policy of the paper's columns runs on heterogeneous observations, ignoring the
-    # factors
     cfg = make_config("paper_abm", T=2.0, N=4, r_L_factor=(0.5, 1.0, 2.0, 4.0))
     assert evaluate(policy, cfg, 2, seed=0).runs == 2
+    # it is refused where there are no factors to read
+    with pytest.raises(ValueError, match="observation columns"):
+        evaluate(policy, cfg.replace(r_L_factor=None), 2, seed=0)
+    # a policy of the paper's columns runs on heterogeneous observations, reading the first
+    # nine
+    train(parse_args(fields[:6] + fields[8:-1] + [str(tmp_path / "plain")]))
+    plain = LearnedPolicy(tmp_path / "plain" / "policy.pt")
+    assert plain.obs_fields == OBS_FIELDS
+    assert torch.equal(plain._net(obs), plain._net(other))
+    assert evaluate(plain, cfg, 2, seed=0).runs == 2
     with pytest.raises(SystemExit):
         parse_args(fields[:-2] + ["--train-set", "r_L_factor=None", "--out", str(tmp_path / "b")])
 

@@ -305,7 +305,8 @@ def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
     iteration so that it draws nothing from the training's generators."""
     from .policy import ActorPolicy
 
-    policy = ActorPolicy(actor, cfg.N, name="learned", decision_steps=decision_steps(args, cfg.dt))
+    policy = ActorPolicy(actor, cfg.N, name="learned", decision_steps=decision_steps(args, cfg.dt),
+                         obs_fields=cfg.obs_fields)
     result = evaluate(policy, cfg, args.eval_runs,
                       seed=10_000 + iteration)
     s = result.steady_summary

@@ -27,8 +27,9 @@ class ActorPolicy(Policy):
     reads_observation = True
 
     def __init__(self, actor, N: int, name: str = "learned", greedy: bool = False,
-                 decision_steps: int = 1) -> None:
+                 decision_steps: int = 1, obs_fields: tuple[str, ...] = OBS_FIELDS) -> None:
         self.N = N
+        self.obs_fields = tuple(obs_fields)
         self.name = name
         self.greedy = greedy
         self.decision_steps = decision_steps
@@ -39,6 +40,11 @@ class ActorPolicy(Policy):
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
         if cfg.N != self.N:
             raise ValueError(f"this policy was trained for N={self.N} robots, the config has N={cfg.N}")
+        # a policy of the paper's columns reads the first ones of a heterogeneous config's
+        # observations; one that reads the robots' factors needs them
+        if cfg.obs_fields[:len(self.obs_fields)] != self.obs_fields:
+            raise ValueError(f"this policy reads the observation columns {list(self.obs_fields)}, "
+                             f"the config has {list(cfg.obs_fields)}")
         self._generator = generator
         self._calls = 0
 
@@ -75,12 +81,12 @@ class LearnedPolicy(ActorPolicy):
             window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
             heterogeneous = any(self.config.get(k) is not None
                                 for k in ("r_L_factor", "tau_p_factor"))
-            actor, _ = build_modules(N, self.args, window,
-                                     OBS_FIELDS + TYPE_FIELDS if heterogeneous else OBS_FIELDS)
+            obs_fields = OBS_FIELDS + TYPE_FIELDS if heterogeneous else OBS_FIELDS
+            actor, _ = build_modules(N, self.args, window, obs_fields)
             files.load_into(actor, saved["actor"], path, "the actor")
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0]
             raise files.FileFormatError(f"policy file {str(path)!r} does not hold an actor "
                                         f"of train.mappo ({first})") from None
         super().__init__(actor, N, "mappo" if self.args.mappo else "ippo", greedy,
-                         decision_steps(self.args, dt))
+                         decision_steps(self.args, dt), obs_fields)
