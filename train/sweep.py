@@ -239,9 +239,9 @@ def main(argv=None) -> int:
     points = [(a, p, r, s, "team") for p in presets if p in R_INT for s in args.seeds
               for a in (args.algo or ALGOS) for r in R_INT[p]
               if args.r_int is None or r in args.r_int]
-    points += [(a, p, r, s, INDIVIDUAL) for p in presets if p in DILEMMA for s in args.seeds
-               for a in (args.algo or ALGOS) for r in DILEMMA[p]
-               if args.r_int is None or r in args.r_int]
+    if args.r_int is None:  # --r-int picks points of the grid only, like the others below
+        points += [(a, p, r, s, INDIVIDUAL) for p in presets if p in DILEMMA for s in args.seeds
+                   for a in (args.algo or ALGOS) for r in DILEMMA[p]]
     if args.r_int is None:
         points += [(a, p, None, s, "team") for p in presets if p in SPATIAL for s in args.seeds
                    for a in (args.algo or SPATIAL_ALGOS)]
