@@ -55,6 +55,7 @@ ALGOS = ("mappo", "ippo")
 # evaluated at every point of both presets
 GENERALIST = "generalist"
 GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
+INDIVIDUAL_TAG = "_individual_seed"  # the sacrifice dilemma's runs (train.sweep.run_name)
 LEARNED = (*ALGOS, GENERALIST)
 # the simulated baselines of every table, in column order
 BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
@@ -311,7 +312,8 @@ def curves(policies: Path, preset: str) -> dict[tuple[str, float], list[dict]]:
     meanfield) are at r_int = 1, its training's evaluation point."""
     out: dict[tuple[str, float], list[list[dict]]] = {}
     logs = [(log.name.split("_", 1)[0], float(log.name.split("_rint", 1)[1].split("_seed", 1)[0]), log)
-            for log in sorted(Path(policies).glob(f"*_{preset}_rint*_seed*.log.csv"))]
+            for log in sorted(Path(policies).glob(f"*_{preset}_rint*_seed*.log.csv"))
+            if INDIVIDUAL_TAG not in log.name]  # the dilemma's runs are experiments.dilemma's
     logs += [(GENERALIST, 1.0, log) for log in
              sorted(Path(policies).glob(f"mappo_{preset}_general_seed*.log.csv"))]
     for algo, r_int, log in logs:
@@ -372,7 +374,10 @@ def training_costs(policies: Path) -> dict[str, dict]:
     for log in sorted(Path(policies).glob("*.log.csv")):
         algo, preset = log.name.split("_rint")[0].split("_seed")[0].split("_", 1)
         rows = read_csv(log)
-        entry = costs.setdefault(f"{algo} {preset.replace('_general', ' generalist')}", {"runs": 0, "seconds": [], "collect": [],
+        name = f"{algo} {preset.replace('_general', ' generalist')}"
+        if INDIVIDUAL_TAG in log.name:
+            name += " individual reward"
+        entry = costs.setdefault(name, {"runs": 0, "seconds": [], "collect": [],
                                                       "train": [], "iters": set(),
                                                       "per_iter": 0})
         entry["runs"] += 1
@@ -388,7 +393,8 @@ def _seed_text(policies: Path, preset: str) -> str:
     """How many training seeds each algorithm pools, from the policy files' names."""
     parts = []
     for algo in ALGOS:
-        seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")}
+        seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")
+                 if INDIVIDUAL_TAG not in f.name}
         if seeds:
             many = "s" if len(seeds) > 1 else ""
             parts.append(f"{algo.upper()} pools {len(seeds)} training seed{many}, "

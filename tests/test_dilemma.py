@@ -108,6 +108,13 @@ def test_the_dilemma_report_pools_seeds_and_prices_selfishness(tmp_path):
         assert sweep.main([*extra, "--preset", "meanfield", "--algo", "mappo", "--seeds", "1",
                            "2", "--policies", str(policies), "--work", str(tmp_path / "w"),
                            "--train-args", fast]) == 0
+    # the learned tables' curves and seed counts leave the dilemma's runs out, and the
+    # training costs show them apart
+    from experiments import learned
+    assert all(len(seeds) == 2 for seeds in learned.curves(policies, "meanfield").values())
+    costs = learned.training_costs(policies)
+    assert costs["mappo meanfield"]["runs"] == costs["mappo meanfield individual reward"]["runs"] == 4
+    assert learned._seed_text(policies, "meanfield").startswith("MAPPO pools 2 training seeds")
     rows = dilemma(tmp_path, runs=3, fields={"T": 20.0})
     learned = [r for r in rows if r["reward"]]
     assert {(r["policy"], r["reward"], r["r_int"]) for r in learned} == {
