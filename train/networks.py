@@ -23,9 +23,6 @@ def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
     return [i for i, name in enumerate(obs_fields) if name != "time_fraction"]
 
 
-ACTOR_COLUMNS = actor_columns()
-
-
 class SwarmMeanCritic(nn.Module):
     """A centralised value from the swarm's mean (scaled) observation: an MLP on the
     mean over robots, the one value given to every robot, (..., N, 1)."""

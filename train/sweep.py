@@ -16,8 +16,9 @@ The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylind
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
 are ``mappo_meanfield_general_seed<s>``; the individual-reward runs of the sacrifice
 dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of the suite
-are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the trained policies is part of
-``sacrifice reproduce`` (``experiments.learned`` and ``experiments.hardware``).
+are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the trained
+policies is part of ``sacrifice reproduce`` (``experiments.learned``, ``experiments.hardware``,
+``experiments.dilemma`` and ``experiments.benchmark``).
 """
 
 from __future__ import annotations
@@ -113,7 +114,9 @@ def task_point(name: str) -> str:
 
 
 def _task_of(r_int) -> str | None:
-    return r_int[len(TASK_PREFIX):] if isinstance(r_int, str) and r_int.startswith(TASK_PREFIX) else None
+    if isinstance(r_int, str) and r_int.startswith(TASK_PREFIX):
+        return r_int[len(TASK_PREFIX):]
+    return None
 
 
 def settings(algo: str, preset: str, r_int: float | str | None = None,
@@ -221,7 +224,8 @@ def main(argv=None) -> int:
                              f"{', '.join(TASK_RUNS)}), in results/policies/tasks/")
     parser.add_argument("--dilemma", action="store_true",
                         help="only the individual-reward runs of the sacrifice dilemma "
-                             f"(meanfield r_int {', '.join(f'{r:g}' for r in DILEMMA['meanfield'])}, "
+                             "(meanfield r_int "
+                             f"{', '.join(f'{r:g}' for r in DILEMMA['meanfield'])}, "
                              "MAPPO and IPPO)")
     parser.add_argument("--policies", default="results/policies", help="where policies go")
     parser.add_argument("--work", default="runs/sweep", help="checkpoints of the runs")
