@@ -270,6 +270,38 @@ def score_task(label: str, files: list[str], name: str, refs: dict[str, dict]) -
                         progress=False)
 
 
+def who_sacrifices(task: Task, policies: dict[str, list]) -> list[dict]:
+    """On a task of heterogeneous robots: under each policy (a label and its policies, the
+    training seeds of one), the share of each kind of robot's steady-state steps spent as
+    PL, in PL_dagger and lost, by the robots' r_L factor. It answers "who sacrifices"."""
+    from sacrifice_env.state import AgentState
+
+    cfg = task.config
+    factors = np.asarray(cfg.r_L_factor)
+    rows = []
+    for label, members in policies.items():
+        occupancy = np.mean([evaluate(p, cfg, task.runs, seed=task.seed).robot_occupancy
+                             for p in members], axis=0)
+        for f in sorted(set(factors.tolist())):
+            kind = occupancy[factors == f]
+            rows.append({"task": task.name, "policy": label, "r_L_factor": f,
+                         "robots": int((factors == f).sum()),
+                         "pl": float(kind[:, AgentState.PL].mean()),
+                         "pl_dagger": float(kind[:, AgentState.PL_dagger].mean()),
+                         "lost": float(kind[:, AgentState.DR_Lost].mean())})
+    return rows
+
+
+def _feedback_from(parameters: str):
+    """The feedback rule whose parameters :func:`experiments.learned.feedback_parameters`
+    wrote as text."""
+    from baselines.feedback import FeedbackSwitching
+
+    values = dict(item.split("=") for item in parameters.split())
+    return FeedbackSwitching(float(values["switch_rate"]), float(values["dr_below"]),
+                             float(values["pl_below"]))
+
+
 def build(out: Path, quick: bool = False, workers: int | None = None) -> list[dict]:
     """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
     ``benchmark.png`` (the references in ``benchmark_references.csv``). The tasks run in
@@ -279,6 +311,7 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
 
     workers = workers or os.cpu_count() or 1
     tasks = list(TASKS.values())
+    tasks_by_name = {t.name: t for t in tasks}
     refs = references(tasks, out / "benchmark_references.csv", quick=quick, workers=workers,
                       search_cache=str((out / "feedback_search.csv").resolve()))
     rows = [row for p in REFERENCE_POLICIES for row in reference_rows(tasks, refs, p)]
@@ -304,6 +337,25 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
             + f"; commit {commit()}")
     write_atomic(out / "benchmark.csv", csv_text(rows, prov))
     _figure(out, rows, tasks)
+    # who sacrifices, on the heterogeneous tasks that have a policy trained on them
+    from baselines import OptimalFixed
+    from train.policy import LearnedPolicy
+
+    shares = []
+    for name, found in trained.items():
+        task = tasks_by_name[name]
+        if not found or task.config.r_L_factor is None:
+            continue
+        members = {"optimal_fixed": [OptimalFixed()],
+                   "feedback": [_feedback_from(refs[name]["feedback"]["parameters"])],
+                   "generalist": [LearnedPolicy(f) for f in files],
+                   TASK_TRAINED: [LearnedPolicy(f) for f in found]}
+        shares += who_sacrifices(task, {k: v for k, v in members.items() if v})
+    if shares:
+        write_atomic(out / "benchmark_who_sacrifices.csv", csv_text(shares, (
+            "sacrifice reproduce --steps benchmark: on the heterogeneous tasks with a policy "
+            "trained on them, each kind of robot's share of its steady-state steps as PL, in "
+            f"PL_dagger and lost, by r_L factor; each task's runs and seed; commit {commit()}")))
     return rows
 
 
@@ -366,7 +418,29 @@ def readme_section(out: Path) -> list[str]:
         optimum = "—" if opt is None else f"{opt.value:.4f}" + ("" if opt.exact else " (bound)")
         lines.append(f"| `{t.name}` | {t.metric} | {optimum} | " + " | ".join(cells) + " |")
     lines += ["", "Tasks: " + "; ".join(f"`{t.name}`: {t.description}" for t in tasks) + "."]
-    return lines + _verdict(rows, tasks)
+    return lines + _verdict(rows, tasks) + _who_sacrifices_section(out)
+
+
+def _who_sacrifices_section(out: Path) -> list[str]:
+    path = out / "benchmark_who_sacrifices.csv"
+    if not path.exists():
+        return []
+    rows = read_csv(path)
+    lines = []
+    for name in dict.fromkeys(r["task"] for r in rows):
+        here = [r for r in rows if r["task"] == name]
+        factors = sorted({float(r["r_L_factor"]) for r in here})
+        lines += ["", f"Who sacrifices on `{name}` (`benchmark_who_sacrifices.csv`): the share "
+                      "of each kind of robot's steady-state steps as PL (in PL† after the "
+                      "slash), by its r_L factor.", "",
+                  "| policy | " + " | ".join(f"r_L × {f:g}" for f in factors) + " |",
+                  "|---|" + "---|" * len(factors)]
+        for policy in dict.fromkeys(r["policy"] for r in here):
+            cells = [next(f"{float(r['pl']):.3f} / {float(r['pl_dagger']):.3f}" for r in here
+                          if r["policy"] == policy and float(r["r_L_factor"]) == f)
+                     for f in factors]
+            lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _verdict(rows: list[dict], tasks: Sequence[Task]) -> list[str]:

@@ -49,9 +49,14 @@ class EvalResult:
     episode: np.ndarray  # (runs,) <Pi/N> over the whole episode
     steady: np.ndarray  # (runs,) <Pi/N> over the last half of the episode
     nl_fraction: np.ndarray  # (n_steps,) fraction DR_NotLost after each step, mean over runs
-    # (4,) fraction of robot-steps in each AgentState over the last half, all runs together
-    # (a failed robot counts in the state it keeps)
-    steady_occupancy: np.ndarray | None = None
+    # (N, 4) fraction of each robot's steps in each AgentState over the last half, all runs
+    # together (a failed robot counts in the state it keeps)
+    robot_occupancy: np.ndarray | None = None
+
+    @property
+    def steady_occupancy(self) -> np.ndarray:
+        """(4,) fraction of robot-steps in each AgentState over the last half."""
+        return self.robot_occupancy.mean(axis=0)
 
     @property
     def runs(self) -> int:
@@ -110,7 +115,8 @@ def evaluate(
     n, half = config.n_steps, config.n_steps // 2
     nl_fraction = torch.zeros(n, dtype=torch.float64, device=sim.device)
     late = torch.zeros(runs, dtype=torch.float64, device=sim.device)
-    occupancy = torch.zeros(len(AgentState), dtype=torch.float64, device=sim.device)
+    occupancy = torch.zeros((config.N, len(AgentState)), dtype=torch.float64, device=sim.device)
+    states = torch.arange(len(AgentState), device=sim.device)
     code = sim.agent_state(state)
     unfilled = None
     if not getattr(policy, "reads_observation", True):
@@ -130,7 +136,7 @@ def evaluate(
             nl_fraction[k] = frac.mean()
             if k >= half:
                 late += frac
-                occupancy += torch.bincount(code.reshape(-1).long(), minlength=len(AgentState))
+                occupancy += (code.unsqueeze(-1) == states).sum(dim=0)
         episode = sim.productivity(state).mean(dim=1)
     return EvalResult(
         policy=getattr(policy, "name", type(policy).__name__),
@@ -139,7 +145,7 @@ def evaluate(
         episode=episode.cpu().numpy(),
         steady=(late / (n - half)).cpu().numpy(),
         nl_fraction=nl_fraction.cpu().numpy(),
-        steady_occupancy=(occupancy / occupancy.sum()).cpu().numpy(),
+        robot_occupancy=(occupancy / occupancy.sum(dim=1, keepdim=True)).cpu().numpy(),
     )
 
 

@@ -227,6 +227,28 @@ def test_a_policy_trained_on_a_task_is_scored_on_that_task_only(tmp_path, monkey
     assert header.endswith("| mappo_on_task |")
 
 
+def test_who_sacrifices_counts_each_kind_of_robots_steps_as_pl(tmp_path):
+    from baselines.feedback import FeedbackSwitching
+    from experiments.learned import feedback_parameters
+
+    mixed = Task("tiny.mixed", "heterogeneous", "meanfield",
+                 dict(N=6, T=40.0, r_int=3.0, r_L_factor=(0.25, 4.0) * 3), runs=3)
+    pls = OptimalFixed().initial_pl(mixed.config)
+    rule = FeedbackSwitching(2.0, 0.05, 0.5)
+    assert feedback_parameters(benchmark._feedback_from(feedback_parameters(rule))) == \
+        feedback_parameters(rule)
+    rows = benchmark.who_sacrifices(mixed, {"optimal_fixed": [OptimalFixed()], "feedback": [rule]})
+    share = {(r["policy"], r["r_L_factor"]): r for r in rows}
+    # fixed PLs: exactly the chosen poor navigators are PLs at every step
+    assert share["optimal_fixed", 4.0]["pl"] == pytest.approx(len(pls) / 3)
+    assert share["optimal_fixed", 0.25]["pl"] == 0.0 and share["optimal_fixed", 4.0]["robots"] == 3
+    assert all(0 <= r["pl"] + r["pl_dagger"] + r["lost"] <= 1 for r in rows)
+    (tmp_path / "benchmark_who_sacrifices.csv").write_text(csv_text(rows, "test"))
+    section = benchmark._who_sacrifices_section(tmp_path)
+    assert "| policy | r_L × 0.25 | r_L × 4 |" in section
+    assert f"| optimal_fixed | 0.000 / 0.000 | {len(pls) / 3:.3f} / 0.000 |" in section
+
+
 def test_the_verdict_says_where_the_generalist_beats_the_hand_rules():
     rows = [{"task": t.name, "policy": "generalist", "score": "0.3", "normalised": v}
             for t, v in zip(TINY, ("1.2", "-0.3"))]
