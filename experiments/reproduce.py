@@ -443,6 +443,12 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `benchmark.csv`, `benchmark.png`, `benchmark_references.csv` | the task suite beyond "
         "the paper (`sacrifice benchmark`): every baseline and the learned generalist on every "
         "task, raw and normalised; the references each task is scored against |",
+        "| `policies/tasks/`, `benchmark_who_sacrifices.csv` | MAPPO trained on a task of the "
+        "suite (`python -m train.sweep --task NAME`), and on heterogeneous tasks each kind of "
+        "robot's share of steps as PL |",
+        "| `policies/*_individual_seed*`, `dilemma.csv`, `dilemma.png` | the sacrifice dilemma: "
+        "MAPPO and IPPO trained with individual rewards (`python -m train.sweep --dilemma`) "
+        "against the team reward's runs |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
