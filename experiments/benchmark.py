@@ -333,7 +333,8 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
     prov = (f"sacrifice reproduce --steps benchmark: every task of sacrifice_env.tasks, "
             f"{'quick: 2 runs a reference' if quick else 'each task its own runs and seed'}; "
             f"generalist = {len(files)} training seeds pooled"
-            + (f"; {TASK_TRAINED} = MAPPO trained on the task (seeds: {on_tasks})" if on_tasks else "")
+            + (f"; {TASK_TRAINED} = MAPPO trained on the task (seeds: {on_tasks})"
+               if on_tasks else "")
             + f"; commit {commit()}")
     write_atomic(out / "benchmark.csv", csv_text(rows, prov))
     _figure(out, rows, tasks)
@@ -365,7 +366,8 @@ def _figure(out: Path, rows: list[dict], tasks: Sequence[Task]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS) if any(r["policy"] == p for r in rows)]
+    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS)
+                if any(r["policy"] == p for r in rows)]
     fig, ax = plt.subplots(figsize=(11, 4.5))
     width = 0.8 / len(policies)
     for i, p in enumerate(policies):
@@ -388,7 +390,8 @@ def readme_section(out: Path) -> list[str]:
     """The "Beyond the paper" part of results/README.md, from ``benchmark.csv``."""
     rows = read_csv(out / "benchmark.csv")
     tasks = [t for t in TASKS.values() if any(r["task"] == t.name for r in rows)]
-    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS) if any(r["policy"] == p for r in rows)]
+    policies = [p for p in (*REFERENCE_POLICIES, *LEARNED_ROWS)
+                if any(r["policy"] == p for r in rows)]
     lines = [
         "## Beyond the paper: the task suite (`sacrifice benchmark`)",
         "",

@@ -55,7 +55,8 @@ def _row(base: dict, name: str, reward: str, results: list, seeds: list[str]) ->
             "frac_lost": float(occupancy[AgentState.DR_Lost])}
 
 
-def point(r_int: float, policies: Path, runs: int = EVAL_RUNS, fields: dict | None = None) -> list[dict]:
+def point(r_int: float, policies: Path, runs: int = EVAL_RUNS,
+          fields: dict | None = None) -> list[dict]:
     """Every row of one r_int: the references, then each (algorithm, reward) trained;
     ``fields`` overrides the preset's config (tests shorten the episode)."""
     import torch

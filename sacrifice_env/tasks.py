@@ -99,9 +99,9 @@ class Task:
 
 
 _REGIMES_MF = ((0, 0.3), (500, 10.0), (1000, 0.3), (1500, 10.0))
+_REGIMES_ABM = ((0, 3.0), (50, 30.0), (100, 3.0), (150, 30.0))
 _MIXED_R_L = (0.25, 4.0)
 _MIXED_TAU_P = (0.5, 2.0, 1.0)
-_REGIMES_ABM = ((0, 3.0), (50, 30.0), (100, 3.0), (150, 30.0))
 
 TASKS: dict[str, Task] = {t.name: t for t in (
     # the paper's settings

@@ -113,7 +113,8 @@ def test_the_dilemma_report_pools_seeds_and_prices_selfishness(tmp_path):
     from experiments import learned
     assert all(len(seeds) == 2 for seeds in learned.curves(policies, "meanfield").values())
     costs = learned.training_costs(policies)
-    assert costs["mappo meanfield"]["runs"] == costs["mappo meanfield individual reward"]["runs"] == 4
+    assert costs["mappo meanfield"]["runs"] == 4
+    assert costs["mappo meanfield individual reward"]["runs"] == 4
     assert learned._seed_text(policies, "meanfield").startswith("MAPPO pools 2 training seeds")
     rows = dilemma(tmp_path, runs=3, fields={"T": 20.0})
     learned = [r for r in rows if r["reward"]]

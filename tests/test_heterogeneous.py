@@ -16,7 +16,8 @@ from torchrl.envs.utils import check_env_specs
 from baselines import IndividualSwitching, OptimalFixed, Policy
 from baselines.base import check_obs
 from conftest import assert_same_state, codes, no_switch, set_robot, switch_of
-from sacrifice_env import OBS_DIM, OBS_FIELDS, TYPE_FIELDS, AgentState, Simulator, analytic, make_config
+from sacrifice_env import (OBS_DIM, OBS_FIELDS, TYPE_FIELDS, AgentState, Simulator, analytic,
+                           make_config)
 from sacrifice_env.evaluate import evaluate, predict
 from sacrifice_env.torchrl_env import SacrificeEnv
 
