@@ -302,6 +302,13 @@ def _feedback_from(parameters: str):
                              float(values["pl_below"]))
 
 
+def references_cached(out: Path, quick: bool = False) -> bool:
+    """Whether ``out``'s references CSV holds every task's references already (a rebuild
+    then only scores the learned policies)."""
+    known = _read(out / "benchmark_references.csv")
+    return all(_complete(known.get(t.name, {}), t, quick) for t in TASKS.values())
+
+
 def build(out: Path, quick: bool = False, workers: int | None = None) -> list[dict]:
     """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
     ``benchmark.png`` (the references in ``benchmark_references.csv``). The tasks run in

@@ -577,11 +577,15 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
     if "benchmark" in steps and not quick:
         # its references (a feedback search per task) take tens of minutes: --quick, a
         # smoke test, leaves it out; tests/test_benchmark.py runs it on tiny tasks
-        from .benchmark import build
+        from .benchmark import build, references_cached
 
         start = time.perf_counter()
+        cached = references_cached(out)
         build(out)
-        done("task suite", start)
+        # a rebuild from cached references takes minutes where computing them takes tens
+        timings.pop("task suite", None)
+        timings.pop("task suite (references cached)", None)
+        done("task suite (references cached)" if cached else "task suite", start)
     try:
         write_readme(out, timings)
     except FileNotFoundError as err:
