@@ -3,8 +3,8 @@
     git worktree add /tmp/old <revision>
     .venv/bin/python bench/compare_trees.py /tmp/old [--rounds 6] [--repeats 3]
 
-Runs ``bench/throughput.py --quick`` of each tree in turn (old, new, old, new, ...), each
-in a fresh process with that tree first on ``PYTHONPATH``, so that both see the same
+Runs ``bench/throughput.py --quick`` of each tree in turn (old, new, new, old, old, ...),
+each in a fresh process with that tree first on ``PYTHONPATH``, so that both see the same
 machine load over the same minutes. For every figure the script prints (env-steps/s and
 agent-steps/s per setting) it reports the median over rounds of each tree and the median
 of the per-round ratios new / old, which is what a claim like "within 5%" should rest on.
@@ -50,8 +50,11 @@ def main(argv=None) -> int:
     if args.rounds < 1 or args.repeats < 1:
         parser.error("--rounds and --repeats must be >= 1")
     runs = {"old": [], "new": []}
+    trees = [("old", args.old.resolve()), ("new", HERE)]
     for i in range(args.rounds):
-        for name, tree in (("old", args.old.resolve()), ("new", HERE)):
+        # the order alternates, so that whatever favours the first (or second) run of a
+        # round favours both trees equally
+        for name, tree in trees if i % 2 == 0 else trees[::-1]:
             runs[name].append(run_once(tree, args.repeats))
         print(f"round {i + 1}/{args.rounds} done", file=sys.stderr, flush=True)
     labels = [k for k in runs["new"][0] if k in runs["old"][0]]
