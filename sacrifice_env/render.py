@@ -19,6 +19,7 @@ COLOURS = {
     AgentState.PL_dagger: "#f9a825",
     AgentState.PL: "#1565c0",
 }
+FAILED = "#9e9e9e"  # a robot that failed for good, drawn as a cross
 SIZE = (6.4, 3.6)  # inches; at DPI, a 640 x 360 frame
 DPI = 100
 
@@ -29,9 +30,11 @@ def frame(
     t: float,
     positions: np.ndarray | None = None,
     visible: np.ndarray | None = None,
+    failed: list[bool] | None = None,
 ) -> np.ndarray:
     """One (H, W, 3) uint8 frame of a swarm: ``code`` the N AgentState codes; for spatial
-    configs ``positions`` (N, 3) sensor positions in metres and ``visible`` (N, N) bool."""
+    configs ``positions`` (N, 3) sensor positions in metres and ``visible`` (N, N) bool;
+    ``failed`` the N robots' failure flags where the config has failures (grey crosses)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
@@ -39,8 +42,10 @@ def frame(
     fig = Figure(figsize=SIZE, dpi=DPI)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes((0.08, 0.16, 0.9, 0.74))
-    colours = [COLOURS[AgentState(c)] for c in code]
     N = len(code)
+    failed = np.zeros(N, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
+    colours = [FAILED if f else COLOURS[AgentState(c)] for c, f in zip(code, failed)]
+    markers = np.where(failed, "X", "o")
     if positions is not None:
         data = config.trajectory_data
         x = geometry.arc_length(positions, data.radius)
@@ -48,12 +53,18 @@ def frame(
         width = 2 * np.pi * data.radius
         if visible is not None:
             for i, j in zip(*np.nonzero(np.triu(visible, 1))):
+                if failed[i] or failed[j]:  # a failed robot meets no one
+                    continue
                 # a link across the seam is drawn the short way round
                 xi, xj = x[i], x[j]
                 if abs(xi - xj) > width / 2:
                     xj = xj + width if xj < xi else xj - width
                 ax.plot([xi, xj], [y[i], y[j]], color="#777777", lw=0.8, zorder=1)
-        ax.scatter(x, y, c=colours, s=60, zorder=2, edgecolors="k", linewidths=0.5)
+        for m in ("o", "X"):
+            if (markers == m).any():
+                ax.scatter(x[markers == m], y[markers == m], c=[c for c, k in zip(colours, markers)
+                                                                 if k == m],
+                           marker=m, s=60, zorder=2, edgecolors="k", linewidths=0.5)
         for i in range(N):
             ax.annotate(str(i), (x[i], y[i]), xytext=(4, 4), textcoords="offset points", fontsize=7)
         ax.set_xlim(0, width)
@@ -62,15 +73,21 @@ def frame(
         ax.set_ylabel("height (m)", fontsize=8)
     else:
         angle = 2 * np.pi * np.arange(N) / N
-        ax.scatter(np.cos(angle), np.sin(angle), c=colours, s=max(10, 3000 / N),
-                   edgecolors="k", linewidths=0.5)
+        for m in ("o", "X"):
+            if (markers == m).any():
+                ax.scatter(np.cos(angle)[markers == m], np.sin(angle)[markers == m],
+                           c=[c for c, k in zip(colours, markers) if k == m], marker=m,
+                           s=max(10, 3000 / N), edgecolors="k", linewidths=0.5)
         ax.set_aspect("equal")
         ax.set_axis_off()
     ax.tick_params(labelsize=7)
-    productive = sum(c == AgentState.DR_NotLost for c in code) / N
+    productive = sum(c == AgentState.DR_NotLost and not f for c, f in zip(code, failed)) / N
     ax.set_title(f"{config.preset or 'custom'}   t = {t:7.2f} s   Pi/N = {productive:.2f}", fontsize=9)
-    fig.legend(handles=[Patch(color=COLOURS[s], label=s.name) for s in AgentState],
-               loc="lower center", ncol=4, fontsize=7, frameon=False)
+    handles = [Patch(color=COLOURS[s], label=s.name) for s in AgentState]
+    if failed.any():
+        handles.append(Patch(color=FAILED, label="failed"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=7,
+               frameon=False)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 

@@ -127,7 +127,8 @@ about the axis and a shift along it per robot) from the env's generator.
 Rendering: ``render_mode="ansi"`` returns one text line per step; ``"rgb_array"`` a
 640 x 360 RGB frame (spatial configs: the unrolled cylinder, robots coloured by state and
 lines of sight drawn; well-mixed configs: the robots on a ring); ``"human"`` shows the
-same frame in a matplotlib window.
+same frame in a matplotlib window. With failures, a failed robot is an ``x`` in the text
+line (which then also counts them) and a grey cross in the frame.
 
 Version history
 ---------------
@@ -167,6 +168,7 @@ _STATE_CHARS = {
     AgentState.PL_dagger: "d",
     AgentState.PL: "P",
 }
+_FAILED_CHAR = "x"  # a robot that failed for good (failure_rate, failures)
 
 
 class SacrificeParallelEnv(ParallelEnv):
@@ -380,23 +382,34 @@ class SacrificeParallelEnv(ParallelEnv):
                 out[a]["failed"] = failed
         return out if agents is None else {a: out[a] for a in agents}
 
+    def _failed(self) -> list[bool] | None:
+        """Which robots have failed, or None where the config has no failures."""
+        return self._state.failed[0].tolist() if self.config.fails else None
+
     def _frame(self) -> np.ndarray:
         t = int(self._state.t[0]) * self.config.dt
         if self.config.interactions != "spatial":
-            return render.frame(self.config, self._code, t)
+            return render.frame(self.config, self._code, t, failed=self._failed())
         positions = self.sim.positions(self._state)[0].numpy(force=True)
         visible = self.sim.visible(self._state)[0].numpy(force=True)
-        return render.frame(self.config, self._code, t, positions, visible)
+        return render.frame(self.config, self._code, t, positions, visible, self._failed())
 
     def _ansi(self) -> str:
         t = int(self._state.t[0]) * self.config.dt
-        chars = "".join(_STATE_CHARS[AgentState(c)] for c in self._code)
+        failed = self._failed() or [False] * self.config.N
+        chars = "".join(_FAILED_CHAR if f else _STATE_CHARS[AgentState(c)]
+                        for c, f in zip(self._code, failed))
         counts = [self._code.count(s) for s in AgentState]
-        frac = counts[AgentState.DR_NotLost] / self.config.N
-        return (
+        # a failed robot does no work, whatever state it keeps
+        frac = sum(c == AgentState.DR_NotLost and not f
+                   for c, f in zip(self._code, failed)) / self.config.N
+        line = (
             f"t={t:8.2f}s  {chars}  NL={counts[0]:3d} L={counts[1]:3d} "
             f"PLd={counts[2]:3d} PL={counts[3]:3d}  Pi/N={frac:.3f}"
         )
+        if self.config.fails:  # the counts are of the states the failed robots keep
+            line += f"  failed={sum(failed):3d}"
+        return line
 
 
 _PLAIN_INTS = frozenset({int, np.int64, np.int32, np.int16, np.int8, np.uint8})

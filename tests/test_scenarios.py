@@ -628,3 +628,32 @@ def test_torchrls_pettingzoo_wrapper_masks_a_failed_agent():
     assert td.shape == (5,)  # 0.1 s is the 5th step of 0.02 s
     assert mask[:4].all() and mask[4].tolist() == [True, True, False, True]
     assert td["next", "agents", "terminated"][4, :, 0].tolist() == [False, False, True, False]
+
+
+def test_the_renderings_mark_failed_robots():
+    fields = dict(preset="meanfield", T=25.0, N=6, failures=((1.0, 0), (1.0, 3)))
+    env = sacrifice_v0.parallel_env(render_mode="ansi", **fields)
+    env.reset(seed=0)
+    before = env.render()
+    assert "failed=  0" in before and "x" not in before.split()[2]  # "t=", "0.00s", robots
+    for _ in range(6):  # past 1 s at dt = 0.25
+        env.step({a: 0 for a in env.agents})
+    line = env.render()
+    chars = line.split()[2]
+    assert chars[0] == chars[3] == "x" and "x" not in chars[1:3] + chars[4:]
+    assert "failed=  2" in line
+    # the productivity of the line counts a failed robot as unproductive
+    working = sum(c == "n" for c in chars)
+    assert f"Pi/N={working / 6:.3f}" in line
+    # without failures the line is as before: no count of them
+    plain = sacrifice_v0.parallel_env(render_mode="ansi", preset="meanfield", T=25.0, N=6)
+    plain.reset(seed=0)
+    assert "failed" not in plain.render()
+    # the frame draws them in grey
+    frames = sacrifice_v0.parallel_env(render_mode="rgb_array", **fields)
+    frames.reset(seed=0)
+    for _ in range(6):
+        frames.step({a: 0 for a in frames.agents})
+    image = frames.render()
+    grey = np.all(image == np.array([0x9E, 0x9E, 0x9E], dtype=np.uint8), axis=-1)
+    assert grey.sum() > 100
