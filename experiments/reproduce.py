@@ -562,7 +562,9 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         learned(out, ray=ray)
         done("learned policies", start)
-    if "dilemma" in steps and list((out / "policies").glob("*_individual_seed*.pt")):
+    from .learned import INDIVIDUAL_TAG
+
+    if "dilemma" in steps and list((out / "policies").glob(f"*{INDIVIDUAL_TAG}*.pt")):
         from .dilemma import dilemma
 
         start = time.perf_counter()

@@ -501,19 +501,12 @@ class SwarmConfig:
     @property
     def tau_L_steps(self) -> float:
         """tau_L in steps (not rounded): a DR is lost once its age in steps exceeds this."""
-        q = self.tau_L / self.dt
-        return float(round(q)) if _near_int(q) else q
+        return _steps_unrounded(self.tau_L, self.dt)
 
     @property
     def tau_L_steps_per_agent(self) -> tuple[float, ...]:
         """Each robot's tau_L in steps, as :attr:`tau_L_steps` (``r_L_factor`` divides it)."""
-        if self.r_L_factor is None:
-            return (self.tau_L_steps,) * self.N
-        out = []
-        for f in self.r_L_factor:
-            q = self.tau_L / f / self.dt
-            out.append(float(round(q)) if _near_int(q) else q)
-        return tuple(out)
+        return tuple(_steps_unrounded(1.0 / r, self.dt) for r in self.r_L_per_agent)
 
     @property
     def tau_p_steps_per_agent(self) -> tuple[int, ...]:
@@ -681,6 +674,13 @@ def steps_for(seconds: float, dt: float) -> int:
     """Whole steps covering ``seconds``: the first step end at or after it."""
     q = seconds / dt
     return int(round(q)) if _near_int(q) else math.ceil(q)
+
+
+def _steps_unrounded(seconds: float, dt: float) -> float:
+    """``seconds`` in steps of ``dt``, snapped to a whole number only where it is one up to
+    floating-point error."""
+    q = seconds / dt
+    return float(round(q)) if _near_int(q) else q
 
 
 def _near_int(q: float) -> bool:

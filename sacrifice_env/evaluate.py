@@ -164,7 +164,7 @@ def predict(policy, config: SwarmConfig) -> float:
         n_pl = policy.initial_pl(c)
         if c.r_L_factor is not None:  # heterogeneous robots: which robots are PLs matters
             pl = np.zeros(c.N, dtype=bool)
-            pl[list(n_pl) if isinstance(n_pl, tuple) else list(range(n_pl))] = True
+            pl[list(c.replace(initial_pl=n_pl).initial_pl_indices)] = True
             return analytic.heterogeneous_fixed_productivity(c.r_L_per_agent, pl, c.r_int)
         n_pl = len(n_pl) if isinstance(n_pl, tuple) else n_pl
         return float(analytic.fixed_mode_productivity(c.N, n_pl, c.r_L, c.r_int))

@@ -44,8 +44,14 @@ def frame(
     ax = fig.add_axes((0.08, 0.16, 0.9, 0.74))
     N = len(code)
     failed = np.zeros(N, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
-    colours = [FAILED if f else COLOURS[AgentState(c)] for c, f in zip(code, failed)]
-    markers = np.where(failed, "X", "o")
+    colours = np.array([FAILED if f else COLOURS[AgentState(c)] for c, f in zip(code, failed)])
+
+    def robots(xs, ys, **style):
+        # working robots as discs, failed ones as crosses (a marker is one per scatter call)
+        for marker, which in (("o", ~failed), ("X", failed)):
+            if which.any():
+                ax.scatter(xs[which], ys[which], c=colours[which], marker=marker,
+                           edgecolors="k", linewidths=0.5, **style)
     if positions is not None:
         data = config.trajectory_data
         x = geometry.arc_length(positions, data.radius)
@@ -60,11 +66,7 @@ def frame(
                 if abs(xi - xj) > width / 2:
                     xj = xj + width if xj < xi else xj - width
                 ax.plot([xi, xj], [y[i], y[j]], color="#777777", lw=0.8, zorder=1)
-        for m in ("o", "X"):
-            if (markers == m).any():
-                ax.scatter(x[markers == m], y[markers == m], c=[c for c, k in zip(colours, markers)
-                                                                 if k == m],
-                           marker=m, s=60, zorder=2, edgecolors="k", linewidths=0.5)
+        robots(x, y, s=60, zorder=2)
         for i in range(N):
             ax.annotate(str(i), (x[i], y[i]), xytext=(4, 4), textcoords="offset points", fontsize=7)
         ax.set_xlim(0, width)
@@ -73,11 +75,7 @@ def frame(
         ax.set_ylabel("height (m)", fontsize=8)
     else:
         angle = 2 * np.pi * np.arange(N) / N
-        for m in ("o", "X"):
-            if (markers == m).any():
-                ax.scatter(np.cos(angle)[markers == m], np.sin(angle)[markers == m],
-                           c=[c for c, k in zip(colours, markers) if k == m], marker=m,
-                           s=max(10, 3000 / N), edgecolors="k", linewidths=0.5)
+        robots(np.cos(angle), np.sin(angle), s=max(10, 3000 / N))
         ax.set_aspect("equal")
         ax.set_axis_off()
     ax.tick_params(labelsize=7)

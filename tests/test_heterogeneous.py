@@ -34,6 +34,20 @@ class Keep(Policy):
         return torch.zeros(obs.shape[:2], dtype=torch.bool)
 
 
+def _first_steps(sim, state, code, steps, gen, before_each=None):
+    """The step (1 ..) at which each robot first shows ``code``, with nobody switching;
+    ``before_each`` is called before every step."""
+    first = {}
+    for step in range(1, steps + 1):
+        if before_each is not None:
+            before_each()
+        sim.step(state, no_switch(sim), gen)
+        for i, c in enumerate(codes(sim, state)):
+            if c == code and i not in first:
+                first[i] = step
+    return first
+
+
 def _sim(**fields):
     base = dict(N=3, dt=1.0, T=200.0, loss="deterministic", r_L=0.1, interactions="poisson",
                 r_int=0.0, tau_p=4.0, pl_dagger="deterministic")
@@ -48,13 +62,7 @@ def test_each_robot_is_lost_its_own_tau_L_after_a_fix():
     state = sim.init(1)
     for i in range(3):
         set_robot(sim, state, i, "DR", age=0, err=0.0)
-    lost_at = {}
-    gen = torch.Generator().manual_seed(0)
-    for step in range(1, 25):
-        sim.step(state, no_switch(sim), gen)
-        for i, c in enumerate(codes(sim, state)):
-            if c == LOST and i not in lost_at:
-                lost_at[i] = step
+    lost_at = _first_steps(sim, state, LOST, 24, torch.Generator().manual_seed(0))
     # lost strictly after tau_L: at the first step whose age exceeds it
     assert lost_at == {0: 6, 1: 11, 2: 21}
 
@@ -69,17 +77,15 @@ def test_each_robots_pl_dagger_lasts_its_own_tau_p_and_its_progress_follows():
         set_robot(sim, state, i, "DR", age=50)  # lost
     sim.step(state, switch_of(sim, [0, 1, 2]), gen)
     progress = OBS_FIELDS.index("pl_dagger_progress")
-    became_pl = {}
-    for step in range(1, 10):
+
+    def check_progress():
         obs = sim.observe(state)[0]
         for i, tau in enumerate((2.0, 4.0, 8.0)):
             if codes(sim, state)[i] == PD:
                 elapsed = float(state.pd_elapsed[0, i])
                 assert float(obs[i, progress]) == pytest.approx(min(1.0, elapsed / tau))
-        sim.step(state, no_switch(sim), gen)
-        for i, c in enumerate(codes(sim, state)):
-            if c == PL and i not in became_pl:
-                became_pl[i] = step
+
+    became_pl = _first_steps(sim, state, PL, 9, gen, check_progress)
     # the switch step starts PL_dagger; it ends after its own number of steps
     assert became_pl == {0: 1, 1: 3, 2: 7}
 
