@@ -101,10 +101,13 @@ class SwarmConfig:
     drift loss the errors start at zero, since a replayed trajectory has no history)."""
     random_pl_max: float = 0.5
     """Largest fraction of PLs of the "random" initial state (in [0, 1])."""
-    r_int_range: tuple[float, float] | None = None
+    r_int_range: tuple[float, float] | tuple[tuple[float, float], ...] | None = None
     """Domain randomisation of the interaction rate: (low, high) in 1/s; every reset draws
-    each swarm's r_int log-uniformly from it, replacing ``r_int``. Well-mixed interactions
-    only (``periodic`` or ``poisson``). None: every swarm has ``r_int``."""
+    each swarm's r_int log-uniformly from it, replacing ``r_int``. Several (low, high)
+    pairs give a mixture: each swarm picks one of them with equal probability, then draws
+    log-uniformly inside it, so that ((0.01, 100), (0.2, 3)) spans the whole range and puts
+    half the swarms in [0.2, 3]. Well-mixed interactions only (``periodic`` or
+    ``poisson``). None: every swarm has ``r_int``."""
     r_int_schedule: tuple[tuple[float, float], ...] | None = None
     """Changing interaction regimes (beyond the paper): a piecewise-constant r_int over the
     episode, as (start, rate) pairs in seconds and 1/s, the first starting at 0 and the
@@ -262,24 +265,29 @@ class SwarmConfig:
         value = self.r_int_range
         if value is None:
             return
-        ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
-        ok = ok and all(_is_real(v) and math.isfinite(v) for v in value)
-        if not ok or not 0 < value[0] <= value[1]:
-            raise ValueError(
-                f"r_int_range={value!r} out of range: must be (low, high) finite rates with "
-                "0 < low <= high, 1/s"
-            )
-        if value[1] * self.dt > MAX_EVENTS_PER_STEP:
-            raise ValueError(
-                f"r_int_range={value!r} out of range: high * dt must be <= "
-                f"{MAX_EVENTS_PER_STEP:g} events per step (lower dt)"
-            )
+        several = (isinstance(value, Sequence) and not isinstance(value, str) and len(value) > 0
+                   and all(isinstance(v, Sequence) and not isinstance(v, str) for v in value))
+        pairs = value if several else (value,)
+        for pair in pairs:
+            ok = isinstance(pair, Sequence) and not isinstance(pair, str) and len(pair) == 2
+            ok = ok and all(_is_real(v) and math.isfinite(v) for v in pair)
+            if not ok or not 0 < pair[0] <= pair[1]:
+                raise ValueError(
+                    f"r_int_range={value!r} out of range: must be (low, high) finite rates with "
+                    "0 < low <= high, 1/s, or a sequence of such pairs"
+                )
+            if pair[1] * self.dt > MAX_EVENTS_PER_STEP:
+                raise ValueError(
+                    f"r_int_range={value!r} out of range: high * dt must be <= "
+                    f"{MAX_EVENTS_PER_STEP:g} events per step (lower dt)"
+                )
         if self.interactions == "spatial":
             raise ValueError(
                 "r_int_range applies to well-mixed interactions only; this config has "
                 "interactions='spatial', where robots meet by line of sight"
             )
-        object.__setattr__(self, "r_int_range", (float(value[0]), float(value[1])))
+        pairs = tuple((float(low), float(high)) for low, high in pairs)
+        object.__setattr__(self, "r_int_range", pairs if several else pairs[0])
 
     def _check_r_int_schedule(self) -> None:
         value = self.r_int_schedule
@@ -395,7 +403,18 @@ class SwarmConfig:
         """The largest swarm-wide interaction rate any swarm of this config can have, 1/s."""
         if self.r_int_schedule is not None:
             return max(rate for _, rate in self.r_int_schedule)
-        return self.r_int if self.r_int_range is None else max(self.r_int, self.r_int_range[1])
+        if self.r_int_range is None:
+            return self.r_int
+        return max(self.r_int, *(high for _, high in self.r_int_ranges))
+
+    @property
+    def r_int_ranges(self) -> tuple[tuple[float, float], ...]:
+        """``r_int_range`` as a tuple of (low, high) pairs, one for a single range; empty
+        when there is none."""
+        value = self.r_int_range
+        if value is None:
+            return ()
+        return value if isinstance(value[0], tuple) else (value,)
 
     def r_int_pieces(self, start: float = 0.0, end: float | None = None):
         """The rates of [start, end] seconds (default to T) as (rate, seconds) pairs: the

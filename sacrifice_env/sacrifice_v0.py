@@ -85,7 +85,8 @@ evaluation in the project). For training, two reset distributions are drawn anew
 ``reset`` from the env's generator: ``initial_state="random"`` gives each episode a number
 of PLs uniform on 0 .. round(random_pl_max * N) (which robots, at random) and makes each DR
 lost with a probability drawn uniformly on [0, 1]; ``r_int_range=(low, high)`` draws the
-episode's r_int log-uniformly from the range (well-mixed interactions only). ``reset``
+episode's r_int log-uniformly from the range (well-mixed interactions only), and several
+such pairs pick one of them with equal probability first. ``reset``
 reads no ``options`` (a dict with keys gives a warning naming them; anything but a dict or
 None is an error); its ``seed`` must be None or an int in [0, 2**64 - 1] (numpy ints
 too), as Gymnasium requires. The observations, infos and ``state()`` it and ``step``

@@ -110,6 +110,34 @@ def test_r_int_range_is_log_uniform_per_swarm(interactions):
     assert abs(np.quantile(logs, 0.25) + 1) < 0.1 and abs(np.quantile(logs, 0.75) - 1) < 0.1
 
 
+def test_a_mixture_of_ranges_picks_one_per_swarm_then_draws_log_uniformly_inside():
+    ranges = ((0.01, 100.0), (0.2, 3.0))
+    cfg, sim, state = _start(r_int_range=ranges, B=20000)
+    assert cfg.r_int_ranges == ranges and cfg.max_r_int == 100.0
+    rates = state.r_int.numpy()
+    assert rates.min() >= 0.01 and rates.max() <= 100.0
+    # half the swarms draw from the whole range, of which log(15) / log(1e4) lies in
+    # [0.2, 3], and the other half all lie there: 0.5 + 0.5 * 0.294 = 0.647; the standard
+    # error is 0.0034, the tolerance 5 of them
+    inside = (rates >= 0.2) & (rates <= 3.0)
+    assert abs(inside.mean() - (0.5 + 0.5 * math.log(15) / math.log(1e4))) < 0.017
+    # outside [0.2, 3] only the whole range draws, log-uniformly: equal shares below 0.2
+    # and above 3 in proportion to their log widths, log(20) : log(33.3)
+    below, above = (rates < 0.2).mean(), (rates > 3.0).mean()
+    assert abs(below / (below + above) - math.log(20) / math.log(20 / 0.03)) < 0.03
+
+
+def test_a_single_range_draws_as_before_and_a_one_pair_mixture_is_the_same_range():
+    single = _start(r_int_range=(0.1, 10.0), B=64, seed=3)
+    nested = _start(r_int_range=((0.1, 10.0),), B=64, seed=3)
+    assert single[0].r_int_ranges == ((0.1, 10.0),) and single[0].r_int_range == (0.1, 10.0)
+    assert torch.equal(single[2].r_int, nested[2].r_int)
+    # the old draw: one uniform per swarm, exponentiated between the logs of the bounds
+    u = torch.rand(64, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    expected = torch.exp(math.log(0.1) + (math.log(10.0) - math.log(0.1)) * u)
+    assert torch.allclose(single[2].r_int, expected)
+
+
 @pytest.mark.parametrize("interactions", ["poisson", "periodic"])
 def test_each_swarm_interacts_at_its_own_drawn_rate(interactions):
     cfg = make_config("meanfield", T=100.0, N=6, interactions=interactions,
@@ -166,6 +194,10 @@ def test_randomised_reset_needs_a_generator():
     ("r_int_range", (1.0, 2.0, 3.0), "r_int_range"),
     ("r_int_range", "1,2", "r_int_range"),
     ("r_int_range", (1.0, 1e6), "r_int_range=.*events per step"),
+    ("r_int_range", ((0.1, 1.0), (3.0, 2.0)), "r_int_range=.* 0 < low <= high"),
+    ("r_int_range", ((0.1, 1.0), (3.0,)), "r_int_range=.*sequence of such pairs"),
+    ("r_int_range", ((0.1, 1.0), (1.0, 1e6)), "r_int_range=.*events per step"),
+    ("r_int_range", (), "r_int_range"),
 ])
 def test_bad_reset_fields_are_rejected_naming_the_field(field, bad, match):
     with pytest.raises(ValueError, match=match):
@@ -197,9 +229,10 @@ def test_pettingzoo_env_draws_a_start_per_reset():
     assert [again[a]["state"] for a in env.agents] == list(starts[3])
 
 
-def test_torchrl_env_with_reset_distributions_passes_check_env_specs():
+@pytest.mark.parametrize("r_int_range", [(0.01, 100.0), ((0.01, 100.0), (0.2, 3.0))])
+def test_torchrl_env_with_reset_distributions_passes_check_env_specs(r_int_range):
     env = SacrificeEnv(batch_size=4, preset="meanfield", T=5.0, initial_state="random",
-                       r_int_range=(0.01, 100.0))
+                       r_int_range=r_int_range)
     check_env_specs(env, seed=0)
     env.set_seed(1)
     td = env.reset()
