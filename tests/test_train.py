@@ -339,6 +339,37 @@ def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
         parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations
 
 
+def test_evaluation_at_several_r_int_scores_the_mean_fraction_and_selects_by_it(tmp_path):
+    from sacrifice_env.analytic import analytic_optimum
+
+    args = EASY + ["--set", "T=1.0", "--eval-every", "1", "--eval-runs", "2", "--lr", "3e-2",
+                   "--eval-r-int", "3", "30", "--total-iters", "3", "--select", "best",
+                   "--out", str(tmp_path)]
+    rows = train(parse_args(args))
+    for row in rows:
+        assert row["eval_score"] == pytest.approx((row["eval_rint3"] + row["eval_rint30"]) / 2)
+    scores = [r["eval_score"] for r in rows]
+    chosen = scores.index(max(scores)) + 1
+    assert [r["selected"] for r in rows] == [int(i + 1 == chosen) for i in range(3)]
+    # the chosen actor, evaluated again on that iteration's seed, gives its logged fraction
+    cfg = make_config("paper_abm", T=1.0, N=6, r_int=30.0)
+    steady = evaluate(LearnedPolicy(tmp_path / "policy.pt"), cfg, 2, seed=10_000 + chosen)
+    optimum = analytic_optimum(cfg.N, cfg.r_L, 30.0, cfg.tau_p).productivity
+    assert rows[chosen - 1]["eval_rint30"] == pytest.approx(
+        steady.steady_summary.mean / float(optimum))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (EASY + ["--eval-r-int", "1"], "--eval-r-int needs --eval-every"),
+    (EASY + ["--eval-every", "1", "--eval-r-int", "-1"], "r_int=-1.0 out of range"),
+    (["--preset", "cylinder10", "--eval-every", "1", "--eval-r-int", "1"], "well-mixed"),
+])
+def test_bad_evaluation_rates_are_usage_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        parse_args(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_the_feedback_cache_keeps_older_rows_and_keys_the_spatial_preset_without_r_int(tmp_path):
     from baselines.feedback import FeedbackSwitching, SearchResult
     from experiments import learned

@@ -87,6 +87,11 @@ class Args:
     """evaluate the policy with the shared harness every this many iterations (0: never)"""
     eval_runs: int = 64
     """swarms per periodic evaluation (full-length episodes of the config)"""
+    eval_r_int: list[float] = field(default_factory=list)
+    """interaction rates at which each periodic evaluation also runs (the config with r_int
+    replaced; well-mixed presets only): its score is then the mean over them of the steady
+    productivity as a fraction of the analytic optimum, and --select best picks by that
+    score, for a policy trained over a range of r_int (--train-set r_int_range)"""
     select: str = "last"
     """which actor becomes policy.pt: "last" the final one, "best" the one whose periodic
     evaluation (--eval-every, on its own seeds) was highest, for runs that peak and then

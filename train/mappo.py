@@ -60,6 +60,9 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         elif f.name == "preset":
             parser.add_argument(flag, choices=sorted(PRESETS), default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
+        elif f.name == "eval_r_int":
+            parser.add_argument(flag, type=float, nargs="+", default=None, metavar="R",
+                                help=_help(f.name))
         elif f.name in ("set", "train_set"):
             parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
                                 help=_help(f.name))
@@ -92,10 +95,17 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
             parser.error(f"--{name} must be in ({low}, {high}]")
     if not (args.lr > 0 and args.entropy >= 0):
         parser.error("--lr must be > 0 and --entropy >= 0")
+    if args.eval_r_int and not args.eval_every:
+        parser.error("--eval-r-int needs --eval-every > 0 (it adds points to the evaluations)")
     try:
         cfg, train_cfg = _configs(args)
+        for r_int in args.eval_r_int:
+            cfg.replace(r_int=r_int)
     except ValueError as err:
         parser.error(str(err))
+    if args.eval_r_int and cfg.interactions == "spatial":
+        parser.error("--eval-r-int applies to well-mixed presets: this config's robots meet "
+                     "by line of sight, and no analytic optimum per r_int applies")
     if cfg.obs_fields != train_cfg.obs_fields:
         parser.error("--train-set: the training config's observations "
                      f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "
@@ -183,6 +193,8 @@ def train(args: Args) -> list[dict]:
             raise files.FileFormatError(f"checkpoint file {str(ckpt_path)!r} does not fit "
                                         f"these networks ({first})") from None
         best = ckpt.get("best")
+        if best is not None and "score" not in best:  # checkpoints before --eval-r-int
+            best["score"] = best.pop("eval_steady")
     if start_iter >= args.total_iters:
         return rows
 
@@ -243,8 +255,9 @@ def train(args: Args) -> list[dict]:
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
             row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
-            if best is None or row["eval_steady"] > best["eval_steady"]:
-                best = {"iteration": it + 1, "eval_steady": row["eval_steady"],
+            score = row.get("eval_score", row["eval_steady"])
+            if best is None or score > best["score"]:
+                best = {"iteration": it + 1, "score": score,
                         "actor": copy.deepcopy(actor.state_dict())}
         rows.append(row)
         print(json.dumps(row))
@@ -310,7 +323,18 @@ def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
     result = evaluate(policy, cfg, args.eval_runs,
                       seed=10_000 + iteration)
     s = result.steady_summary
-    return {"eval_steady": s.mean, "eval_ci95": s.ci95}
+    row = {"eval_steady": s.mean, "eval_ci95": s.ci95}
+    if args.eval_r_int:
+        from sacrifice_env.analytic import analytic_optimum
+
+        fractions = {}
+        for r_int in args.eval_r_int:
+            point = cfg.replace(r_int=r_int)
+            steady = evaluate(policy, point, args.eval_runs, seed=10_000 + iteration)
+            optimum = analytic_optimum(point.N, point.r_L, r_int, point.tau_p).productivity
+            fractions[f"eval_rint{r_int:g}"] = steady.steady_summary.mean / float(optimum)
+        row.update(fractions, eval_score=sum(fractions.values()) / len(fractions))
+    return row
 
 
 def _baseline_row(cfg, args: Args) -> dict:
