@@ -449,6 +449,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `policies/*_individual_seed*`, `dilemma.csv`, `dilemma.png` | the sacrifice dilemma: "
         "MAPPO and IPPO trained with individual rewards (`python -m train.sweep --dilemma`) "
         "against the team reward's runs |",
+        "| `pool.csv`, `pool.png` | the size of the pool of PLs where the optimum is a fixed "
+        "pool: how much each decentralised rule's wandering pool explains of its gap |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -487,6 +489,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         from .dilemma import readme_section as dilemma_section
 
         lines += [""] + dilemma_section(out)
+    if (out / "pool.csv").exists():  # only once learned policies exist
+        from .pool import readme_section as pool_section
+
+        lines += [""] + pool_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -500,7 +506,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
     write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
-STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma",
+STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma", "pool",
          "benchmark", "sensitivity")
 
 
@@ -570,6 +576,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         dilemma(out)
         done("sacrifice dilemma", start)
+    if "pool" in steps and list((out / "policies").glob("*.pt")) and not quick:
+        from .pool import pool
+
+        start = time.perf_counter()
+        pool(out)
+        done("pool of PLs", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 

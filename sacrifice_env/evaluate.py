@@ -52,6 +52,9 @@ class EvalResult:
     # (N, 4) fraction of each robot's steps in each AgentState over the last half, all runs
     # together (a failed robot counts in the state it keeps)
     robot_occupancy: np.ndarray | None = None
+    # (N + 1,) fraction of the swarm-steps of the last half with 0, 1, ..., N robots in PL,
+    # all runs together: how large the pool of PLs is and how much it fluctuates
+    pl_count: np.ndarray | None = None
 
     @property
     def steady_occupancy(self) -> np.ndarray:
@@ -117,6 +120,7 @@ def evaluate(
     late = torch.zeros(runs, dtype=torch.float64, device=sim.device)
     occupancy = torch.zeros((config.N, len(AgentState)), dtype=torch.float64, device=sim.device)
     states = torch.arange(len(AgentState), device=sim.device)
+    pl_count = torch.zeros(config.N + 1, dtype=torch.float64, device=sim.device)
     code = sim.agent_state(state)
     unfilled = None
     if not getattr(policy, "reads_observation", True):
@@ -137,6 +141,8 @@ def evaluate(
             if k >= half:
                 late += frac
                 occupancy += (code.unsqueeze(-1) == states).sum(dim=0)
+                pl_count += torch.bincount((code == AgentState.PL).sum(dim=1),
+                                           minlength=config.N + 1)
         episode = sim.productivity(state).mean(dim=1)
     return EvalResult(
         policy=getattr(policy, "name", type(policy).__name__),
@@ -146,6 +152,7 @@ def evaluate(
         steady=(late / (n - half)).cpu().numpy(),
         nl_fraction=nl_fraction.cpu().numpy(),
         robot_occupancy=(occupancy / occupancy.sum(dim=1, keepdim=True)).cpu().numpy(),
+        pl_count=(pl_count / pl_count.sum()).cpu().numpy(),
     )
 
 

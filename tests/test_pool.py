@@ -1,0 +1,71 @@
+"""The size of the pool of PLs: the evaluation's PL-count distribution and the pool step."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import FixedModes, IndividualSwitching
+from baselines.feedback import FeedbackSwitching, SearchResult
+from sacrifice_env import analytic, make_config
+from sacrifice_env.evaluate import evaluate
+from sacrifice_env.state import AgentState
+
+POLICIES = Path(__file__).resolve().parents[1] / "results" / "policies"
+
+
+def test_fixed_modes_hold_exactly_their_pool_at_every_steady_step():
+    cfg = make_config("meanfield", r_int=3.0, T=40.0)
+    res = evaluate(FixedModes(4), cfg, 6, seed=0)
+    assert res.pl_count.shape == (cfg.N + 1,)
+    assert res.pl_count[4] == 1.0 and res.pl_count.sum() == 1.0
+
+
+def test_the_mean_pool_size_is_n_times_the_share_of_robot_steps_in_pl():
+    cfg = make_config("meanfield", r_int=3.0, T=400.0)
+    res = evaluate(IndividualSwitching(), cfg, 8, seed=1)
+    share = res.pl_count
+    assert share.sum() == pytest.approx(1.0)
+    assert (share > 0).sum() > 1  # robots come and go through PL: the size varies
+    # the same swarm-steps counted two ways: by swarm (sizes) and by robot (occupancy)
+    mean = share @ np.arange(cfg.N + 1)
+    assert mean == pytest.approx(cfg.N * res.steady_occupancy[AgentState.PL], rel=1e-9)
+
+
+def test_the_pool_step_averages_eq2_over_each_policys_pool_sizes(tmp_path, monkeypatch):
+    from experiments import learned, pool
+
+    rule = FeedbackSwitching(1.0, 0.005, 0.015)
+    monkeypatch.setattr(learned, "feedback_policy",
+                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
+    policies = tmp_path / "policies"
+    policies.mkdir()
+    shutil.copy(POLICIES / "mappo_meanfield_rint3_seed0.pt", policies)
+    rows = pool.pool(tmp_path, policies, runs=4, fields={"T": 100.0}, points=(3.0,))
+    assert [r["policy"] for r in rows] == ["optimal_fixed", "feedback", "mappo"]
+    cfg = make_config("meanfield", r_int=3.0)
+    n_best = int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, 3.0))
+    fixed = rows[0]
+    assert fixed["pl_mean"] == n_best and fixed["pl_sd"] == 0.0
+    assert fixed["eq2_over_sizes"] == pytest.approx(fixed["eq2_best"])
+    # eq. 2's best integer pool is the most any distribution of pool sizes can average to
+    assert all(r["eq2_over_sizes"] <= r["eq2_best"] + 1e-12 for r in rows)
+    assert rows[2]["training_seeds"] == "0" and rows[2]["runs"] == 4
+    assert (tmp_path / "pool.csv").exists() and (tmp_path / "pool.png").exists()
+    section = pool.readme_section(tmp_path)
+    assert sum(line.startswith("| 3 |") for line in section) == 3
+
+
+def test_the_pool_points_are_the_sweeps_points_above_the_crossover():
+    from experiments.pool import pool_points
+    from train.sweep import R_INT
+
+    points = pool_points()
+    assert points and set(points) <= set(R_INT["meanfield"])
+    for r_int in R_INT["meanfield"]:
+        cfg = make_config("meanfield", r_int=r_int)
+        opt = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+        assert (r_int in points) == (str(opt.strategy) == "fixed")
