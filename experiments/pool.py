@@ -130,11 +130,17 @@ def _figure(out: Path, rows: list[dict]) -> None:
         sizes = np.arange(cfg.N + 1)
         ax.plot(sizes, analytic.fixed_mode_productivity(cfg.N, sizes, cfg.r_L, r_int),
                 color="tab:gray", lw=1, label="eq. 2 (fixed N_PL)")
-        for r in (r for r in rows if float(r["r_int"]) == r_int):
+        here = [r for r in rows if float(r["r_int"]) == r_int]
+        for r in here:
             ax.errorbar(float(r["pl_mean"]), float(r["steady_mean"]), xerr=float(r["pl_sd"]),
                         fmt="o", ms=4, capsize=3, color=colors.get(r["policy"], "tab:red"),
                         label=r["policy"])
-        ax.set_xlim(0, min(cfg.N, 3 * max(float(r["pl_mean"]) for r in rows) + 3))
+        # zoomed on the policies: the curve's top and the spread of their pools
+        ax.set_xlim(0, min(cfg.N, max(float(r["pl_mean"]) + 2 * float(r["pl_sd"])
+                                      for r in here) + 3))
+        low = min(float(r["steady_mean"]) for r in here)
+        high = max(max(float(r["steady_mean"]) for r in here), float(here[0]["eq2_best"]))
+        ax.set_ylim(low - 0.15 * (high - low) - 0.01, high + 0.1 * (high - low) + 0.005)
         ax.set_xlabel("number of PLs (mean ± sd over the steady state)")
         ax.set_ylabel("steady productivity")
         ax.set_title(f"meanfield, r_int = {r_int:g}/s")
