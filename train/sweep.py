@@ -65,7 +65,7 @@ SHARED = ["--total-iters", "40", "--gamma", "0.995", "--lmbda", "0.99", "--switc
 # minibatches of 1,024 frames (16 updates an epoch instead of 4; on meanfield it moved
 # r_int = 0.5 seed 2 out of the PL-pool basin, 0.139 -> 0.190): their earlier settings,
 # so that the sweep rebuilds exactly what results/ holds until they are retrained.
-EARLIER = {("mappo", "paper_abm"), ("ippo", "paper_abm")}
+EARLIER = {("ippo", "paper_abm")}
 EARLIER_FLAGS = ["--total-iters", "30", "--minibatch", "4096"]
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
 
