@@ -425,19 +425,23 @@ def test_the_advantage_normalisation_option_is_recorded_and_checked(tmp_path, ca
     assert saved_args({"preset": "meanfield"}, "old.pt").advantage_norm == "batch"
 
 
-def test_the_sweep_keeps_the_earlier_settings_of_runs_not_yet_retrained(tmp_path):
+def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path):
     from train import sweep
 
     def parsed(algo, preset, r_int):
         argv = ["--preset", preset, "--out", str(tmp_path), *sweep.settings(algo, preset, r_int)]
         return parse_args(argv)
 
-    new = parsed("mappo", "meanfield", 1.0)
-    assert (new.minibatch, new.total_iters, new.select) == (1024, 40, "best")
+    runs = [(a, p, r) for p in sweep.R_INT for a in sweep.ALGOS for r in sweep.R_INT[p]]
+    runs += [(a, p, None) for p in sweep.SPATIAL for a in sweep.SPATIAL_ALGOS]
+    for algo, preset, r_int in runs:
+        args = parsed(algo, preset, r_int)
+        assert (args.minibatch, args.total_iters, args.select) == (1024, 40, "best")
+        assert (args.gamma, args.lmbda, args.switch_prior) == (0.995, 0.99, 0.08)
+        # a decision every tau_p / 50, and 16,000 frames (swarm-decisions) an iteration
+        tau_p = make_config(preset).tau_p
+        assert args.decision_every == pytest.approx(tau_p / 50), (algo, preset)
+        T = args.train_T or make_config(preset).T
+        assert args.num_envs * round(T / args.decision_every) == 16_000, (algo, preset)
     general = parsed("mappo", "meanfield", sweep.GENERAL)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
-    for algo, preset in sweep.EARLIER:
-        old = parsed(algo, preset, None if preset in sweep.SPATIAL else sweep.R_INT[preset][0])
-        assert (old.minibatch, old.total_iters) == (4096, 30), (algo, preset)
-        # everything else is the shared recipe
-        assert (old.gamma, old.lmbda, old.switch_prior) == (new.gamma, new.lmbda, new.switch_prior)

@@ -61,12 +61,6 @@ RECIPE = {
 }
 SHARED = ["--total-iters", "40", "--gamma", "0.995", "--lmbda", "0.99", "--switch-prior", "0.08",
           "--minibatch", "1024", "--select", "best"]
-# Runs whose committed policies were trained before the recipe took 40 iterations of
-# minibatches of 1,024 frames (16 updates an epoch instead of 4; on meanfield it moved
-# r_int = 0.5 seed 2 out of the PL-pool basin, 0.139 -> 0.190): their earlier settings,
-# so that the sweep rebuilds exactly what results/ holds until they are retrained.
-EARLIER = {("ippo", "paper_abm")}
-EARLIER_FLAGS = ["--total-iters", "30", "--minibatch", "4096"]
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
 
 # One policy for every r_int (issue #11): meanfield MAPPO whose training swarms each draw
@@ -138,8 +132,7 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
-    earlier = EARLIER_FLAGS if (algo, preset) in EARLIER else []
-    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON, *earlier]
+    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
 
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
