@@ -216,14 +216,13 @@ class Simulator:
             rate = self.cfg.r_int_pieces(0.0, self.cfg.dt)[0][0]  # under a schedule, at t = 0
             r_int = torch.full((B,), rate, dtype=torch.float64, device=dev)
             ranges = self.cfg.r_int_ranges
-            if len(ranges) == 1:
-                low, high = (math.log(v) for v in ranges[0])
-                u = torch.rand(B, generator=generator, device=dev, dtype=torch.float64)
-                r_int = torch.exp(low + (high - low) * u)
-            elif ranges:  # a mixture: each swarm's range first, then its rate inside it
-                bounds = torch.tensor(ranges, dtype=torch.float64, device=dev).log()
-                pick = torch.randint(len(ranges), (B,), generator=generator, device=dev)
-                low, high = bounds[pick, 0], bounds[pick, 1]
+            if ranges:  # each swarm's range (a draw only for a mixture), then its rate in it
+                bounds = torch.tensor([[math.log(v) for v in pair] for pair in ranges],
+                                      dtype=torch.float64, device=dev)
+                pick = torch.zeros(B, dtype=torch.long, device=dev)
+                if len(ranges) > 1:
+                    pick = torch.randint(len(ranges), (B,), generator=generator, device=dev)
+                low, high = bounds[pick].unbind(-1)
                 u = torch.rand(B, generator=generator, device=dev, dtype=torch.float64)
                 r_int = torch.exp(low + (high - low) * u)
         err, age = zeros_f.clone(), zeros_f.clone()
