@@ -159,18 +159,16 @@ def references(tasks: Sequence[Task], path: str | Path = REFERENCES, quick: bool
                progress: bool = True) -> dict[str, dict[str, dict]]:
     """The references of ``tasks``, by task and policy: read from ``path`` where its rows
     were made for the task's current protocol, computed (and added to it) otherwise."""
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
 
     path = Path(path)
     known = _read(path)
     todo = [t for t in tasks if not _complete(known.get(t.name, {}), t, quick)]
     if todo:
         points = [(t.name, str(path.resolve()), quick, search_cache, {t.name: t}) for t in todo]
-        outcomes = run_points(task_references, points, workers=workers or os.cpu_count() or 1,
-                              desc="benchmark references", progress=progress)
-        if report(outcomes, "reference task"):
-            raise RuntimeError("benchmark references: some tasks failed (above)")
+        run_all(task_references, points, what="reference task", job="benchmark references",
+                workers=workers or os.cpu_count() or 1, desc="benchmark references",
+                progress=progress)
         known = _read(path)
     return {t.name: known[t.name] for t in tasks}
 
@@ -313,8 +311,7 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
     """Every reference policy and the learned generalist on every task: ``benchmark.csv``,
     ``benchmark.png`` (the references in ``benchmark_references.csv``). The tasks run in
     local processes, one per core (or ``workers``)."""
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
 
     workers = workers or os.cpu_count() or 1
     tasks = list(TASKS.values())
@@ -331,11 +328,9 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
     points += [(TASK_TRAINED, [str(f) for f in found], name, refs[name])
                for name, found in trained.items() if found]
     if points:
-        outcomes = run_points(score_task, points, workers=workers,
-                              desc="learned policies on the tasks")
-        if report(outcomes, "task"):
-            raise RuntimeError("benchmark: a learned policy failed on some tasks (above)")
-        rows += [row for o in outcomes for row in o.value]
+        values = run_all(score_task, points, what="task", job="benchmark (learned policies)",
+                         workers=workers, desc="learned policies on the tasks")
+        rows += [row for task_rows in values for row in task_rows]
     on_tasks = ", ".join(f"{name} {len(found)}" for name, found in trained.items() if found)
     prov = (f"sacrifice reproduce --steps benchmark: every task of sacrifice_env.tasks, "
             f"{'quick: 2 runs a reference' if quick else 'each task its own runs and seed'}; "

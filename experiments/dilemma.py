@@ -87,17 +87,15 @@ def point(r_int: float, policies: Path, runs: int = EVAL_RUNS,
 def dilemma(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
             fields: dict | None = None) -> list[dict]:
     """Evaluate every dilemma point; write ``dilemma.csv`` and ``dilemma.png``."""
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
     from train.sweep import DILEMMA
 
     policies = Path(policies) if policies is not None else out / "policies"
     start = time.perf_counter()
-    outcomes = run_points(point, [(r, policies, runs, fields) for r in DILEMMA[PRESET]],
-                          workers=os.cpu_count() or 1, desc="dilemma points")
-    if report(outcomes, "dilemma point"):
-        raise RuntimeError("dilemma evaluation: some points failed (above)")
-    rows = [row for o in outcomes for row in o.value]
+    values = run_all(point, [(r, policies, runs, fields) for r in DILEMMA[PRESET]],
+                     what="dilemma point", job="dilemma evaluation",
+                     workers=os.cpu_count() or 1, desc="dilemma points")
+    rows = [row for rows in values for row in rows]
     prov = (f"sacrifice reproduce (the sacrifice dilemma): preset {PRESET}, r_int in "
             f"{list(DILEMMA[PRESET])}{', fields ' + repr(fields) if fields else ''}, {runs} "
             f"runs per training seed, seed {EVAL_SEED}, "

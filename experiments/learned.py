@@ -224,19 +224,16 @@ def learned(out: Path, policies: Path | None = None, ray: str | None = None,
     :func:`sacrifice_env.points.run`) as Ray tasks: the same rows either way. On a Ray
     cluster, ``out`` must be on a file system that every node sees (the policies are read
     from it and the feedback search's cache is written to it)."""
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
 
     policies = Path(policies) if policies is not None else out / "policies"
     grid = _grid()
     cache = str((out / "feedback_search.csv").resolve())
     points = [(p, r, str(policies.resolve()), cache) for p in PRESETS for r in grid[p]]
     start = time.perf_counter()
-    outcomes = run_points(_point, points, ray=ray, workers=workers or os.cpu_count() or 1,
-                          desc="learned-policy points")
-    if report(outcomes, "evaluation point"):
-        raise RuntimeError("learned-policy evaluation: some points failed (above)")
-    results = [o.value for o in outcomes]
+    results = run_all(_point, points, what="evaluation point", job="learned-policy evaluation",
+                      ray=ray, workers=workers or os.cpu_count() or 1,
+                      desc="learned-policy points")
     by_preset: dict[str, list[dict]] = {p: [] for p in PRESETS}
     for (p, *_), rows in zip(points, results):
         by_preset[p] += rows

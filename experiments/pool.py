@@ -93,19 +93,17 @@ def point(r_int: float, policies: Path, runs: int = EVAL_RUNS, search_cache: str
 def pool(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
          fields: dict | None = None, points: tuple[float, ...] | None = None) -> list[dict]:
     """Evaluate every pool point; write ``pool.csv`` and ``pool.png``."""
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
 
     policies = Path(policies) if policies is not None else out / "policies"
     points = pool_points() if points is None else points
     cache = out / "feedback_search.csv"
     cache = str(cache) if cache.exists() else None
     start = time.perf_counter()
-    outcomes = run_points(point, [(r, policies, runs, cache, fields) for r in points],
-                          workers=os.cpu_count() or 1, desc="pool points")
-    if report(outcomes, "pool point"):
-        raise RuntimeError("pool evaluation: some points failed (above)")
-    rows = [row for o in outcomes for row in o.value]
+    values = run_all(point, [(r, policies, runs, cache, fields) for r in points],
+                     what="pool point", job="pool evaluation", workers=os.cpu_count() or 1,
+                     desc="pool points")
+    rows = [row for rows in values for row in rows]
     prov = (f"sacrifice reproduce (the size of the pool of PLs): preset {PRESET}, r_int in "
             f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs} runs per "
             f"policy or training seed, seed {EVAL_SEED}, steady state = last half; pl_mean, "

@@ -106,17 +106,13 @@ def sensitivity(out: Path, quick: bool = False, workers: int | None = None) -> l
     """Run the sweep; write ``sensitivity_cylinder10.csv`` and ``.png``."""
     import os
 
-    from sacrifice_env.points import report
-    from sacrifice_env.points import run as run_points
+    from sacrifice_env.points import run_all
 
     runs = 4 if quick else RUNS
     start = time.perf_counter()
     points = [(fields, runs, SEED) for fields in settings(quick)]
-    outcomes = run_points(setting, points, workers=workers or os.cpu_count() or 1,
-                          desc="section 6 geometry settings")
-    if report(outcomes, "setting"):
-        raise RuntimeError("sensitivity: some settings failed (above)")
-    rows = [o.value for o in outcomes]
+    rows = run_all(setting, points, what="setting", job="sensitivity",
+                   workers=workers or os.cpu_count() or 1, desc="section 6 geometry settings")
     prov = (f"sacrifice reproduce --steps sensitivity: cylinder10, {runs} runs per setting, "
             f"seed {SEED} (the evaluation's placements), collaborative = adaptive rule on the "
             f"effective rate, alpha={ALPHA:g}; {time.perf_counter() - start:.0f} s; "

@@ -3,6 +3,7 @@ Ray tasks.
 
     outcomes = run(fn, [(a, b), (c, d)], ray=None, workers=2)   # local processes
     outcomes = run(fn, points, ray="auto")                        # a running Ray cluster
+    values = run_all(fn, points, what="cell", job="my job")      # or raise if any failed
 
 Each point is the argument tuple of one call ``fn(*point)``; ``fn`` must be importable by
 name (a module-level function), since it runs in other processes. ``ray`` is ``None``
@@ -108,3 +109,13 @@ def report(outcomes: Sequence[Outcome], what: str = "point") -> int:
         print(f"{len(failed)} of {len(outcomes)} {what}s failed; run the command again to "
               "redo them (the finished ones are kept)", flush=True)
     return len(failed)
+
+
+def run_all(fn: Callable, points: Sequence[tuple], what: str = "point", job: str = "job",
+            **options) -> list:
+    """:func:`run` (``options`` are its keywords), then :func:`report`: every point's value
+    in the points' order, or RuntimeError naming ``job`` once the failures are printed."""
+    outcomes = run(fn, points, **options)
+    if report(outcomes, what):
+        raise RuntimeError(f"{job}: some {what}s failed (above)")
+    return [o.value for o in outcomes]
