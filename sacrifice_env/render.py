@@ -24,6 +24,12 @@ SIZE = (6.4, 3.6)  # inches; at DPI, a 640 x 360 frame
 DPI = 100
 
 
+def working_fraction(code, failed) -> float:
+    """Pi/N of one swarm: the share of robots that are not-lost DRs and have not failed
+    (a failed robot does no work, whatever state it keeps)."""
+    return sum(c == AgentState.DR_NotLost and not f for c, f in zip(code, failed)) / len(code)
+
+
 def frame(
     config,
     code: list[int],
@@ -79,7 +85,7 @@ def frame(
         ax.set_aspect("equal")
         ax.set_axis_off()
     ax.tick_params(labelsize=7)
-    productive = sum(c == AgentState.DR_NotLost and not f for c, f in zip(code, failed)) / N
+    productive = working_fraction(code, failed)
     ax.set_title(f"{config.preset or 'custom'}   t = {t:7.2f} s   Pi/N = {productive:.2f}", fontsize=9)
     handles = [Patch(color=COLOURS[s], label=s.name) for s in AgentState]
     if failed.any():

@@ -401,9 +401,7 @@ class SacrificeParallelEnv(ParallelEnv):
         chars = "".join(_FAILED_CHAR if f else _STATE_CHARS[AgentState(c)]
                         for c, f in zip(self._code, failed))
         counts = [self._code.count(s) for s in AgentState]
-        # a failed robot does no work, whatever state it keeps
-        frac = sum(c == AgentState.DR_NotLost and not f
-                   for c, f in zip(self._code, failed)) / self.config.N
+        frac = render.working_fraction(self._code, failed)
         line = (
             f"t={t:8.2f}s  {chars}  NL={counts[0]:3d} L={counts[1]:3d} "
             f"PLd={counts[2]:3d} PL={counts[3]:3d}  Pi/N={frac:.3f}"
