@@ -34,6 +34,7 @@ from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write
 from sacrifice_env.tasks import TASKS, Task
 
 from .learned import SEARCH_SEED  # the references' searches: never the tasks' seed
+from .learned import feedback_from
 
 # the simulated baselines of every task, in table order; "adaptive" is the 0 of the scale
 REFERENCE_POLICIES = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
@@ -290,16 +291,6 @@ def who_sacrifices(task: Task, policies: dict[str, list]) -> list[dict]:
     return rows
 
 
-def _feedback_from(parameters: str):
-    """The feedback rule whose parameters :func:`experiments.learned.feedback_parameters`
-    wrote as text."""
-    from baselines.feedback import FeedbackSwitching
-
-    values = dict(item.split("=") for item in parameters.split())
-    return FeedbackSwitching(float(values["switch_rate"]), float(values["dr_below"]),
-                             float(values["pl_below"]))
-
-
 def references_cached(out: Path, quick: bool = False) -> bool:
     """Whether ``out``'s references CSV holds every task's references already (a rebuild
     then only scores the learned policies)."""
@@ -350,7 +341,7 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
         if not found or task.config.r_L_factor is None:
             continue
         members = {"optimal_fixed": [OptimalFixed()],
-                   "feedback": [_feedback_from(refs[name]["feedback"]["parameters"])],
+                   "feedback": [feedback_from(refs[name]["feedback"]["parameters"])],
                    "generalist": [LearnedPolicy(f) for f in files],
                    TASK_TRAINED: [LearnedPolicy(f) for f in found]}
         shares += who_sacrifices(task, {k: v for k, v in members.items() if v})

@@ -135,15 +135,13 @@ def feedback_policy(cfg, cache: str | None, **options):
     ``cache`` CSV when it holds this (preset, r_int), else searched (seed ``SEARCH_SEED``,
     ``FEEDBACK_SEARCH``'s arguments updated with ``options``) and added to it. Deleting the
     file makes ``sacrifice reproduce`` search again."""
-    from baselines.feedback import FeedbackSwitching, search
+    from baselines.feedback import search
 
     key = _search_key(cfg)
     if cache is not None and Path(cache).exists():
         for row in read_csv(cache):
             if (row["preset"], row["r_int"]) == key:
-                return search_result(FeedbackSwitching(float(row["switch_rate"]),
-                                                       float(row["dr_below"]),
-                                                       float(row["pl_below"])))
+                return search_result(feedback_from(row))
     options = {**FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"]), **options}
     found = search(cfg, seed=SEARCH_SEED, **options)
     if cache is not None:
@@ -155,6 +153,17 @@ def feedback_parameters(policy) -> str:
     """A feedback rule's three parameters as the tables print them."""
     return (f"switch_rate={policy.switch_rate:g} dr_below={policy.dr_below:.6g} "
             f"pl_below={policy.pl_below:.6g}")
+
+
+def feedback_from(values) -> FeedbackSwitching:
+    """The feedback rule of a mapping with its three parameters: a row of the search cache,
+    or the text of :func:`feedback_parameters` (``"switch_rate=4 dr_below=..."``)."""
+    from baselines.feedback import FeedbackSwitching
+
+    if isinstance(values, str):
+        values = dict(item.split("=") for item in values.split())
+    return FeedbackSwitching(float(values["switch_rate"]), float(values["dr_below"]),
+                             float(values["pl_below"]))
 
 
 def search_result(policy):

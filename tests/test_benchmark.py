@@ -229,14 +229,17 @@ def test_a_policy_trained_on_a_task_is_scored_on_that_task_only(tmp_path, monkey
 
 def test_who_sacrifices_counts_each_kind_of_robots_steps_as_pl(tmp_path):
     from baselines.feedback import FeedbackSwitching
-    from experiments.learned import feedback_parameters
+    from experiments.learned import feedback_from, feedback_parameters
 
     mixed = Task("tiny.mixed", "heterogeneous", "meanfield",
                  dict(N=6, T=40.0, r_int=3.0, r_L_factor=(0.25, 4.0) * 3), runs=3)
     pls = OptimalFixed().initial_pl(mixed.config)
     rule = FeedbackSwitching(2.0, 0.05, 0.5)
-    assert feedback_parameters(benchmark._feedback_from(feedback_parameters(rule))) == \
+    assert feedback_parameters(feedback_from(feedback_parameters(rule))) == \
         feedback_parameters(rule)
+    # a row of the search cache gives the same rule as its text
+    row = {"switch_rate": "2.0", "dr_below": "0.05", "pl_below": "0.5"}
+    assert feedback_parameters(feedback_from(row)) == feedback_parameters(rule)
     rows = benchmark.who_sacrifices(mixed, {"optimal_fixed": [OptimalFixed()], "feedback": [rule]})
     share = {(r["policy"], r["r_L_factor"]): r for r in rows}
     # fixed PLs: exactly the chosen poor navigators are PLs at every step
