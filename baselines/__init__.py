@@ -8,7 +8,9 @@
   r_MS = alpha / r_hat, r_hat its windowed interaction rate (eqs. 7-8);
 - :class:`FeedbackSwitching` (``feedback``, beyond the paper): a lost DR switches at a fixed
   rate only while its effective rate is below one threshold, a PL switches back only while
-  its own is below another; its parameters come from :func:`baselines.feedback.search`.
+  its own is below another; its parameters come from :func:`baselines.feedback.search`;
+- :class:`OnGrid` (beyond the paper): any of them deciding only every k steps, as a
+  learned policy trained with an action repeat does.
 
 Each acts on the batched observation of :meth:`sacrifice_env.Simulator.observe`, exactly what
 a learned policy sees (see :class:`Policy`), and on the PettingZoo env through
@@ -53,6 +55,7 @@ from .adaptive import AdaptiveSwitching
 from .base import Policy, pettingzoo_actions, with_initial_pl
 from .feedback import FeedbackSwitching
 from .fixed import FixedModes
+from .grid import OnGrid
 from .individual import IndividualSwitching
 from .optimal_fixed import OptimalFixed
 
@@ -71,6 +74,7 @@ __all__ = [
     "FeedbackSwitching",
     "FixedModes",
     "IndividualSwitching",
+    "OnGrid",
     "OptimalFixed",
     "Policy",
     "pettingzoo_actions",

@@ -59,6 +59,19 @@ INDIVIDUAL_TAG = "_individual_seed"  # the sacrifice dilemma's runs (train.sweep
 LEARNED = (*ALGOS, GENERALIST)
 # the simulated baselines of every table, in column order
 BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
+# individual switching deciding only when the learned policies do (every tau_p / 50): not
+# one of BASELINE_ROWS, since it is individual switching with a handicap, but what the best
+# rule below the crossover gives on the learned policies' grid
+GRID_ROW = "individual_grid"
+
+
+def recipe_decision_steps(preset: str, dt: float) -> int:
+    """Core steps of ``dt`` between two decisions of the sweep's recipe on ``preset``."""
+    from train.args import decision_steps
+    from train.mappo import parse_args
+    from train.sweep import settings
+
+    return decision_steps(parse_args(["--preset", preset, *settings("mappo", preset)]), dt)
 
 
 def _grid() -> dict[str, tuple[float, ...]]:
@@ -71,7 +84,7 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
     """Every strategy at one (preset, r_int), in a worker process."""
     import torch
 
-    from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OptimalFixed
+    from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OnGrid, OptimalFixed
     from train.sweep import run_name
 
     torch.set_num_threads(1)
@@ -93,6 +106,13 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
                  "best_fixed_sim": FixedModes(n_best), "feedback": found.policy}
     parameters = {"best_fixed_sim": f"n_pl={n_best}",
                   "feedback": feedback_parameters(found.policy)}
+    # individual switching on the learned policies' decision grid: a reference for them,
+    # not a baseline of the tables' "best" (it is individual switching handicapped)
+    steps = recipe_decision_steps(preset, cfg.dt)
+    baselines[GRID_ROW] = OnGrid(IndividualSwitching(), steps, GRID_ROW)
+    parameters[GRID_ROW] = f"decision_every={steps * cfg.dt:g}"
+    analytic_values[GRID_ROW] = float(analytic.individual_switching_productivity(
+        cfg.r_L, cfg.tau_p, decision_every=steps * cfg.dt))
     for name, policy in baselines.items():
         steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
         row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
@@ -411,6 +431,41 @@ def _seed_text(policies: Path, preset: str) -> str:
     return "; ".join(parts) if parts else "no trained policies"
 
 
+def _grid_section(table: dict) -> list[str]:
+    """Markdown, at the points whose optimum is individual switching: it every step and on
+    the learned policies' decision grid, and the learned policies against the latter."""
+    points = sorted(r for (r, s), row in table.items()
+                    if s == GRID_ROW and row["optimum_strategy"] == "individual")
+    if not points:
+        return []
+    every = table[(points[0], GRID_ROW)]["parameters"].split("=")[1]
+    lines = [f"The learned policies decide every {every} s (tau_p / 50) and keep their mode in "
+             "between, so a lost robot waits for the next decision, and so does a PL whose "
+             "PL_dagger has ended. \"individual, on the grid\" is individual switching under the "
+             "same handicap (`baselines.OnGrid`), eq. 6 with that wait \"eq. 6 + wait\" "
+             "(`analytic.individual_switching_productivity(..., decision_every)`: a cycle "
+             f"1/r_L + tau_p + {every} s). At the points whose optimum is individual switching "
+             "it is the reference for a policy on that grid:", "",
+             "| r_int | individual, every step | individual, on the grid | eq. 6 + wait "
+             "| MAPPO | IPPO | MAPPO / on the grid | IPPO / on the grid |", "|" + "---|" * 8]
+    for r in points:
+        grid = table[(r, GRID_ROW)]
+        g = float(grid["sim_steady_mean"])
+        cells = [f"{r:g}"]
+        for name in ("individual", GRID_ROW):
+            row = table[(r, name)]
+            cells.append(f"{float(row['sim_steady_mean']):.4f} ± {float(row['sim_steady_ci95']):.4f}")
+        cells.append(f"{float(grid['analytic']):.4f}")
+        ratios = []
+        for algo in ALGOS:
+            row = table.get((r, algo))
+            cells.append("not trained" if row is None else
+                         f"{float(row['sim_steady_mean']):.4f} ± {float(row['sim_steady_ci95']):.4f}")
+            ratios.append("" if row is None else f"{float(row['sim_steady_mean']) / g:.3f}")
+        lines.append("| " + " | ".join(cells + ratios) + " |")
+    return lines + [""]
+
+
 def readme_section(out: Path) -> list[str]:
     """Markdown: every strategy's steady state and the ratios learned / optimum and
     learned / adaptive (simulated) at every point."""
@@ -474,6 +529,7 @@ def readme_section(out: Path) -> list[str]:
                             for r in sorted({r for r, _ in table})
                             if (r, "best_fixed_sim") in table)))
         lines.append("")
+        lines += _grid_section(table)
     for preset in PRESETS:
         data = curves(out / "policies", preset)
         if not data:

@@ -66,9 +66,20 @@ def optimal_fixed_n_pl(N: ArrayLike, r_L: ArrayLike, r_int: ArrayLike):
     return out[()] if out.ndim == 0 else out
 
 
-def individual_switching_productivity(r_L: ArrayLike, tau_p: ArrayLike):
-    """Eq. (6): r_p / (r_p + r_L), switching on getting lost, no collaboration."""
-    out = 1.0 / (1.0 + np.asarray(r_L, dtype=float) * np.asarray(tau_p, dtype=float))
+def individual_switching_productivity(r_L: ArrayLike, tau_p: ArrayLike,
+                                      decision_every: ArrayLike = 0.0):
+    """Eq. (6): r_p / (r_p + r_L), switching on getting lost, no collaboration.
+
+    ``decision_every`` (seconds, beyond the paper): a robot that may switch only on a grid
+    of decisions that far apart, as a learned policy trained with an action repeat does.
+    Loss and the end of PL_dagger fall at a uniformly distributed phase of the grid, so
+    the robot waits half an interval on average, lost, and half an interval as a PL: a
+    cycle of 1/r_L + tau_p + decision_every, of which 1/r_L is work (renewal-reward, no
+    corrections, so the limit r_int -> 0). 0 gives eq. (6)."""
+    r_L, tau_p, every = (np.asarray(v, dtype=float) for v in (r_L, tau_p, decision_every))
+    if np.any(every < 0) or not np.all(np.isfinite(every)):
+        raise ValueError(f"decision_every={decision_every!r} out of range: must be >= 0 seconds")
+    out = 1.0 / (1.0 + r_L * (tau_p + every))
     return out[()] if np.ndim(out) == 0 else out
 
 

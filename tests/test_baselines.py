@@ -24,6 +24,7 @@ from baselines import (
     AdaptiveSwitching,
     FixedModes,
     IndividualSwitching,
+    OnGrid,
     OptimalFixed,
     Policy,
     pettingzoo_actions,
@@ -416,6 +417,64 @@ def test_individual_switching_matches_eq6():
     e_g = 1 / -math.expm1(-R_L * cfg.dt)
     e_m = 1 / -math.expm1(-cfg.dt / TAU_P)
     assert abs(sim - (e_g - 1) / (e_g + e_m)) < 4 * se
+
+
+# --- a baseline on a learned policy's decision grid -------------------------------------------
+def test_on_grid_acts_only_every_k_calls_and_a_reset_restarts_the_grid():
+    obs = hand_obs([LOST, PL, NOT_LOST])
+    policy = ready(OnGrid(IndividualSwitching(), 3))
+    acted = [policy.act(obs)[0].tolist() for _ in range(7)]
+    assert acted == [[True, True, False] if k % 3 == 0 else [False, False, False] for k in range(7)]
+    ready(policy)
+    assert policy.act(obs)[0].tolist() == [True, True, False]
+    assert policy.name == "individual_grid" and OnGrid(FixedModes(4), 2, "x").name == "x"
+
+
+def test_on_grid_keeps_the_wrapped_policys_initial_pls_and_observation_needs():
+    cfg = make_config("meanfield", r_int=3.0)
+    assert OnGrid(OptimalFixed(), 8).initial_pl(cfg) == OptimalFixed().initial_pl(cfg)
+    assert OnGrid(FixedModes(2), 8).reads_observation is False
+    assert OnGrid(IndividualSwitching(), 8).reads_observation is True
+
+
+@pytest.mark.parametrize("every", [0, -1, 2.0, True, "8"])
+def test_on_grid_refuses_a_grid_that_is_not_a_positive_whole_number_of_steps(every):
+    with pytest.raises(ValueError, match=r"every=.* out of range: must be an int >= 1"):
+        OnGrid(IndividualSwitching(), every)
+
+
+def test_eq6_with_a_decision_interval_adds_it_to_the_cycle():
+    assert an.individual_switching_productivity(R_L, TAU_P, decision_every=0.0) == \
+        an.individual_switching_productivity(R_L, TAU_P)
+    # 1/r_L = 25 s of work in a cycle of 25 + 100 + 25 s
+    assert an.individual_switching_productivity(R_L, TAU_P, decision_every=25.0) == \
+        pytest.approx(25 / 150, rel=1e-12)
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="decision_every=.* out of range"):
+            an.individual_switching_productivity(R_L, TAU_P, decision_every=bad)
+
+
+# On a grid of k steps the lost robot waits for the next decision, and so does a new PL: on
+# top of the every-step cycle (test_individual_switching_matches_eq6), k - 1 steps on average
+# at a phase that the random cycle lengths make uniform over the grid, so the step-exact
+# value is (E[G] - 1) / (E[G] + E[m] + k - 1). With k = 40 (10 s) it is 0.1846 against eq. 6's
+# 0.1986 every step, 9 SE apart; eq. 6 + wait in continuous time (a wait of k dt, not
+# (k - 1) dt) is 0.1852, 0.3 % above it. r_int = 1e-3: a PL, there for 5 s on average,
+# corrects a lost robot it meets with a chance of 1e-3 * 5 / 30 / 2, nothing at 4 SE.
+# Measured (400 swarms, T=1500 s, seed 0): within 4 SE of the step-exact value.
+@pytest.mark.slow
+def test_individual_switching_on_a_decision_grid_matches_eq6_with_the_wait():
+    cfg = make_config("meanfield", T=1500.0, r_int=1e-3)
+    k = 40
+    steady = evaluate(OnGrid(IndividualSwitching(), k), cfg, runs=400, seed=0).steady
+    sim, se = steady.mean(), steady.std(ddof=1) / math.sqrt(len(steady))
+    theory = an.individual_switching_productivity(R_L, TAU_P, decision_every=k * cfg.dt)
+    assert sim == pytest.approx(theory, rel=0.03), (sim, se, theory)
+    e_g = 1 / -math.expm1(-R_L * cfg.dt)
+    e_m = 1 / -math.expm1(-cfg.dt / TAU_P)
+    assert abs(sim - (e_g - 1) / (e_g + e_m + k - 1)) < 4 * se, (sim, se)
+    every_step = (e_g - 1) / (e_g + e_m)
+    assert every_step - sim > 6 * se
 
 
 def test_adaptive_warmup_must_be_a_bool():

@@ -209,7 +209,10 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     by = {r["strategy"]: r for r in rows}
     # every baseline, MAPPO and the generalist; no IPPO trained
     assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
-                       "mappo", "generalist"}
+                       "individual_grid", "mappo", "generalist"}
+    # individual switching on the recipe's grid, a decision every 2 s: eq. 6's cycle + 2 s
+    assert by["individual_grid"]["parameters"] == "decision_every=2"
+    assert by["individual_grid"]["analytic"] == pytest.approx(25 / 127)
     assert by["generalist"]["runs"] == 3 and by["generalist"]["training_seeds"] == "0"
     assert by["feedback"]["parameters"].startswith("switch_rate=1 ")
     assert by["best_fixed_sim"]["parameters"].startswith("n_pl=")
@@ -228,6 +231,10 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
     assert "not trained" in text  # IPPO
     assert "| generalist / optimum |" in text
+    # the decision grid's table (the optimum at 0.3 is individual switching), MAPPO against it
+    grid = by["individual_grid"]
+    assert (f"| {mappo['sim_steady_mean'] / grid['sim_steady_mean']:.3f} |  |" in text)
+    assert f"| {grid['analytic']:.4f} |" in text
     gen = by["generalist"]
     assert f"| {gen['sim_to_optimum']:.3f} | {gen['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f} |" in text
     # the training-cost table, from the logs: the sweep's meanfield MAPPO recipe decides every
