@@ -457,11 +457,11 @@ def test_eq6_with_a_decision_interval_adds_it_to_the_cycle():
 # On a grid of k steps the lost robot waits for the next decision, and so does a new PL: on
 # top of the every-step cycle (test_individual_switching_matches_eq6), k - 1 steps on average
 # at a phase that the random cycle lengths make uniform over the grid, so the step-exact
-# value is (E[G] - 1) / (E[G] + E[m] + k - 1). With k = 40 (10 s) it is 0.1846 against eq. 6's
-# 0.1986 every step, 9 SE apart; eq. 6 + wait in continuous time (a wait of k dt, not
-# (k - 1) dt) is 0.1852, 0.3 % above it. r_int = 1e-3: a PL, there for 5 s on average,
-# corrects a lost robot it meets with a chance of 1e-3 * 5 / 30 / 2, nothing at 4 SE.
-# Measured (400 swarms, T=1500 s, seed 0): within 4 SE of the step-exact value.
+# value is (E[G] - 1) / (E[G] + E[m] + k - 1). With k = 40 (10 s) it is 0.1843 against
+# 0.1986 every step, 18 SE apart; eq. 6 + wait in continuous time (a wait of k dt, not
+# (k - 1) dt) is 0.1852, 0.5 % above it. r_int = 1e-3 leaves the PLs, each there for about
+# 5 s, next to nobody to correct. Measured (400 swarms, T=1500 s): SE 0.00079 and 0.00077,
+# the mean 1.2 and 0.06 SE below the step-exact value (seeds 0 and 1).
 @pytest.mark.slow
 def test_individual_switching_on_a_decision_grid_matches_eq6_with_the_wait():
     cfg = make_config("meanfield", T=1500.0, r_int=1e-3)
