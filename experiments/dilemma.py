@@ -95,7 +95,7 @@ def dilemma(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
     values = run_all(point, [(r, policies, runs, fields) for r in DILEMMA[PRESET]],
                      what="dilemma point", job="dilemma evaluation",
                      workers=os.cpu_count() or 1, desc="dilemma points")
-    rows = [row for rows in values for row in rows]
+    rows = [row for point_rows in values for row in point_rows]
     prov = (f"sacrifice reproduce (the sacrifice dilemma): preset {PRESET}, r_int in "
             f"{list(DILEMMA[PRESET])}{', fields ' + repr(fields) if fields else ''}, {runs} "
             f"runs per training seed, seed {EVAL_SEED}, "

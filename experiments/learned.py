@@ -4,8 +4,8 @@ For each preset and r_int of the training sweep (``train.sweep``): the analytic 
 (and the family that attains it), eqs. 2, 6 and 7 for the optimal fixed configuration,
 individual switching and the adaptive rule, the same baselines simulated (and individual
 switching on the learned policies' decision grid, their reference where it is the
-optimum), and every trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS`` runs of the full-length
-episode (steady state: the last half). Learned policies act by sampling, as in training.
+optimum), and every trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS`` runs
+of the full-length episode (steady state: the last half). Learned policies act by sampling, as in training.
 The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
 95% interval; the per-seed means are kept as well, so the spread between seeds shows.
 
@@ -445,8 +445,8 @@ def _grid_section(table: dict) -> list[str]:
              "PL_dagger has ended. \"individual, on the grid\" is individual switching under the "
              "same handicap (`baselines.OnGrid`), eq. 6 with that wait \"eq. 6 + wait\" "
              "(`analytic.individual_switching_productivity(..., decision_every)`: a cycle "
-             f"1/r_L + tau_p + {every} s, memoryless loss as in eq. 6). At the points whose optimum is individual switching "
-             "it is the reference for a policy on that grid:", "",
+             f"1/r_L + tau_p + {every} s, memoryless loss as in eq. 6). At the points whose "
+             "optimum is individual switching it is the reference for a policy on that grid:", "",
              "| r_int | individual, every step | individual, on the grid | eq. 6 + wait "
              "| MAPPO | IPPO | MAPPO / on the grid | IPPO / on the grid |", "|" + "---|" * 8]
     for r in points:

@@ -103,7 +103,7 @@ def pool(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
     values = run_all(point, [(r, policies, runs, cache, fields) for r in points],
                      what="pool point", job="pool evaluation", workers=os.cpu_count() or 1,
                      desc="pool points")
-    rows = [row for rows in values for row in rows]
+    rows = [row for point_rows in values for row in point_rows]
     prov = (f"sacrifice reproduce (the size of the pool of PLs): preset {PRESET}, r_int in "
             f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs} runs per "
             f"policy or training seed, seed {EVAL_SEED}, steady state = last half; pl_mean, "

@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 
 from baselines import Policy
+from baselines.grid import DecisionGrid
 from sacrifice_env import OBS_FIELDS, TYPE_FIELDS, SwarmConfig
 
 from . import files
@@ -20,8 +21,9 @@ class ActorPolicy(Policy):
     By default it samples its actions, as it did in training: a learned rule that switches
     with a small probability per step (a rate) does not switch at all when made greedy.
     ``greedy=True`` takes the most probable action instead. A policy trained with
-    decisions every ``decision_steps`` steps decides on the same grid (the first step
-    after ``reset`` and every ``decision_steps`` calls of ``act`` after it) and keeps its
+    decisions every ``decision_steps`` steps decides on the same grid (a
+    :class:`baselines.grid.DecisionGrid`: the first step after ``reset`` and every
+    ``decision_steps`` calls of ``act`` after it, as :class:`baselines.OnGrid`) and keeps its
     mode in between."""
 
     reads_observation = True
@@ -32,8 +34,7 @@ class ActorPolicy(Policy):
         self.obs_fields = tuple(obs_fields)
         self.name = name
         self.greedy = greedy
-        self.decision_steps = decision_steps
-        self._calls = 0
+        self._grid = DecisionGrid(decision_steps)
         self._net = actor.module[0].module  # the logits network inside the actor
         self._generator: torch.Generator | None = None
 
@@ -46,13 +47,17 @@ class ActorPolicy(Policy):
             raise ValueError(f"this policy reads the observation columns {list(self.obs_fields)}, "
                              f"the config has {list(cfg.obs_fields)}")
         self._generator = generator
-        self._calls = 0
+        self._grid.restart()
+
+    @property
+    def decision_steps(self) -> int:
+        """Core steps per decision (1: every step)."""
+        return self._grid.every
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        calls, self._calls = self._calls, self._calls + 1
-        if calls % self.decision_steps:
-            return torch.zeros(obs.shape[:2], dtype=torch.bool, device=obs.device)
+        if not self._grid.decides():
+            return self._grid.keep(obs)
         if next(self._net.parameters()).device != obs.device:
             self._net.to(obs.device)
         logits = self._net(obs)
