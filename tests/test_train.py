@@ -141,6 +141,48 @@ def test_sweep_point_trains_once_and_copies_its_policy_and_log(tmp_path):
     assert path.stat().st_mtime_ns == stamp  # already trained: skipped
 
 
+def test_a_sweep_point_runs_on_the_threads_it_is_given(tmp_path):
+    from train.sweep import run_name, sweep_point
+
+    target = tmp_path / "pol" / f"{run_name('mappo', 'meanfield', 1.0, 0)}.pt"
+    target.parent.mkdir()
+    target.write_bytes(b"trained")  # a point already trained is found, not retrained
+    target.with_name(target.name.removesuffix(".pt") + ".log.csv").write_text("iteration\n")
+    before = torch.get_num_threads()
+    try:
+        for threads in (2, 1):
+            files = sweep_point("mappo", "meanfield", 1.0, 0, str(tmp_path / "pol"),
+                                str(tmp_path / "work"), (), "team", threads)
+            assert torch.get_num_threads() == threads and files["policy"] == b"trained"
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--threads", "0"], "'0' out of range: must be an integer >= 1"),
+    (["--threads", "two"], "'two' out of range: must be an integer >= 1"),
+    (["--threads", "2", "--ray", "local"], "--threads 2 with --ray"),
+])
+def test_the_sweep_refuses_bad_thread_counts(argv, message, capsys):
+    from train.sweep import main as sweep_main
+
+    with pytest.raises(SystemExit) as exc:
+        sweep_main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
+    from train.sweep import GENERAL, point_argv, settings
+
+    argv = point_argv("ippo", "meanfield", 0.5, 2, tmp_path / "run", ["--total-iters", "3"])
+    assert argv[:6] == ["--preset", "meanfield", "--seed", "2", "--out", str(tmp_path / "run")]
+    assert argv[6:8] == ["--set", "r_int=0.5"]
+    assert argv[8:] == [*settings("ippo", "meanfield", 0.5), "--total-iters", "3", "--no-mappo"]
+    general = point_argv("mappo", "meanfield", GENERAL, 0, tmp_path / "g")
+    assert general[6:] == settings("mappo", "meanfield", GENERAL)  # no r_int of a point
+    assert parse_args(general).mappo
+
+
 def test_learned_policy_checks_its_robot_count(trained):
     out, _ = trained
     policy = LearnedPolicy(out / "policy.pt")

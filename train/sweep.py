@@ -6,12 +6,16 @@
     .venv/bin/python -m train.sweep --generalist          # one MAPPO for every r_int
     .venv/bin/python -m train.sweep --dilemma             # individual rewards (scenario 6)
     .venv/bin/python -m train.sweep --task heterogeneous.meanfield   # a task of the suite
+    .venv/bin/python -m train.sweep --threads 2 --preset meanfield --algo ippo --seeds 0 \
+        --r-int 0.5                                    # one run alone, on both cores
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
 ``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
+Each run takes one torch thread (``--threads`` to change it): two sweeps side by side, each
+on its own points, use a 2-core machine best; a single run alone goes faster on both.
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
 are ``mappo_meanfield_general_seed<s>``; the individual-reward runs of the sacrifice
@@ -147,6 +151,18 @@ def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
     return f"{algo}_{preset}_rint{r_int:g}{tag}_seed{seed}"
 
 
+def point_argv(algo: str, preset: str, r_int: float | str | None, seed: int, out: Path,
+               extra: list[str] = (), reward: str = "team") -> list[str]:
+    """train.mappo's command line for one point of the sweep, its run written to ``out``."""
+    argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
+    if r_int is not None and r_int != GENERAL and _task_of(r_int) is None:
+        argv += ["--set", f"r_int={r_int!r}"]
+    argv += [*settings(algo, preset, r_int, reward), *extra]
+    if algo == "ippo":
+        argv.append("--no-mappo")
+    return argv
+
+
 def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, policies: Path,
                 work: Path, extra: list[str] = (), reward: str = "team") -> Path:
     """Train one point (or resume it) and copy its policy into ``policies``."""
@@ -158,12 +174,7 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
     if target.exists():
         return target
     out = work / name
-    argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
-    if r_int is not None and r_int != GENERAL and _task_of(r_int) is None:
-        argv += ["--set", f"r_int={r_int!r}"]
-    argv += [*settings(algo, preset, r_int, reward), *extra]
-    if algo == "ippo":
-        argv.append("--no-mappo")
+    argv = point_argv(algo, preset, r_int, seed, out, extra, reward)
     if (out / "checkpoint.pt").exists():
         argv.append("--resume")
     train(parse_args(argv))
@@ -175,10 +186,11 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
 
 
 def sweep_point(algo: str, preset: str, r_int, seed: int, policies: str, work: str,
-                extra: tuple[str, ...] = (), reward: str = "team") -> dict:
-    """One point of the sweep on one thread, here or in a Ray worker: trains it (or finds
-    it done) and returns its files, so that the caller can keep them where it runs."""
-    torch.set_num_threads(1)
+                extra: tuple[str, ...] = (), reward: str = "team", threads: int = 1) -> dict:
+    """One point of the sweep on ``threads`` threads (one by default: two runs at a time
+    use a 2-core machine best), here or in a Ray worker: trains it (or finds it done) and
+    returns its files, so that the caller can keep them where it runs."""
+    torch.set_num_threads(threads)
     start = time.perf_counter()
     Path(policies).mkdir(parents=True, exist_ok=True)
     target = train_point(algo, preset, r_int, seed, Path(policies), Path(work), list(extra),
@@ -199,6 +211,16 @@ def _keep(policies: Path, files: dict) -> Path:
         tmp.write_bytes(files["policy"])
         tmp.replace(target)
     return target
+
+
+def _threads(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} out of range: must be an integer >= 1")
+    return value
 
 
 def main(argv=None) -> int:
@@ -225,11 +247,17 @@ def main(argv=None) -> int:
     parser.add_argument("--train-args", default="", metavar="FLAGS",
                         help="train.mappo flags added to every run's settings, e.g. "
                              "\"--total-iters 5\" for a quick look (they override the recipe)")
+    parser.add_argument("--threads", type=_threads, default=1, metavar="N",
+                        help="torch threads of each run (default 1, for two runs at a time "
+                             "on two cores; all the cores for a single run alone)")
     parser.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run the points as Ray tasks, one CPU each: auto (the cluster "
                              "this machine is in), local (a new Ray on this machine) or a "
                              "cluster's address; default: one after the other here")
     args = parser.parse_args(argv)
+    if args.ray is not None and args.threads != 1:
+        parser.error(f"--threads {args.threads} with --ray: a Ray task holds one CPU, so its "
+                     "run takes one thread")
     policies, work = Path(args.policies), Path(args.work)
     policies.mkdir(parents=True, exist_ok=True)
     presets = args.preset or sorted(R_INT) + sorted(SPATIAL)
@@ -264,8 +292,8 @@ def main(argv=None) -> int:
         parser.error(f"--r-int: none of {args.r_int} is in the grids {R_INT}")
     # absolute paths: a Ray worker need not start in this folder
     extra = tuple(shlex.split(args.train_args))
-    todo = [(a, p, r, s, str(policies.resolve()), str(work.resolve()), extra, reward)
-            for a, p, r, s, reward in points]
+    todo = [(a, p, r, s, str(policies.resolve()), str(work.resolve()), extra, reward,
+             args.threads) for a, p, r, s, reward in points]
     outcomes = run_points(sweep_point, todo, ray=args.ray, desc="training runs")
     for i, outcome in enumerate(outcomes, 1):
         if outcome.ok:
