@@ -22,6 +22,13 @@ at the first (a switch is a switch, not held), the robots keep their modes for t
 k - 1, and the reward is the sum over the k steps, so the return is still <Pi/N>. A swarm
 that reaches T within the k steps stops there. Learning then
 works on decisions a fixed interval apart, which shortens the horizon by k.
+
+``reward_scale="optimum"`` (beyond the paper, a training aid; default ``"none"``) divides
+each swarm's reward by the analytic optimum (eqs. 2-8, :func:`analytic.analytic_optimum`
+at the config's N, r_L and tau_p) at that swarm's own r_int, so that its return is its
+fraction of the optimum, the quantity the results report. Under ``r_int_range`` it makes
+a shortfall of 10% weigh the same at every r_int; for one swarm it only rescales the
+reward, which changes no optimal policy. Well-mixed configs with a constant r_int only.
 """
 
 from __future__ import annotations
@@ -33,8 +40,21 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .analytic import analytic_optimum
 from .config import SwarmConfig, make_config
 from .core import Simulator, check_seed
+
+REWARD_SCALES = ("none", "optimum")
+
+
+def check_reward_scale(reward_scale: str, cfg: SwarmConfig) -> None:
+    """Refuse a ``reward_scale`` unknown or not applicable to ``cfg``."""
+    if reward_scale not in REWARD_SCALES:
+        raise ValueError(f"reward_scale={reward_scale!r} unknown: must be one of {REWARD_SCALES}")
+    if reward_scale == "optimum" and (cfg.spatial or cfg.r_int_schedule is not None):
+        raise ValueError("reward_scale='optimum' divides each swarm's reward by the mean-field "
+                         "optimum at its r_int: it needs a well-mixed config whose r_int is "
+                         "constant over the episode (no spatial model, no r_int_schedule)")
 
 
 class SacrificeEnv(EnvBase):
@@ -47,6 +67,7 @@ class SacrificeEnv(EnvBase):
         device: str | torch.device = "cpu",
         config: SwarmConfig | None = None,
         decision_steps: int = 1,
+        reward_scale: str = "none",
         **fields: Any,
     ) -> None:
         if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
@@ -57,6 +78,9 @@ class SacrificeEnv(EnvBase):
         if config is not None and fields:
             raise ValueError("give a config or config fields, not both")
         self.config = config if config is not None else make_config(preset, **fields)
+        check_reward_scale(reward_scale, self.config)
+        self.reward_scale = reward_scale
+        self._scale = None  # (B,) 1 / optimum per swarm, under reward_scale="optimum"
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.sim = Simulator(self.config, self.device)
         self._generator = torch.Generator(device=self.device)
@@ -113,6 +137,14 @@ class SacrificeEnv(EnvBase):
         else:
             self._generator.manual_seed(seed)
 
+    def _inverse_optimum(self, r_int: torch.Tensor) -> torch.Tensor:
+        """1 / the analytic optimum at each of these rates, float32, once per distinct rate."""
+        cfg = self.config
+        rates, where = torch.unique(r_int.to(torch.float64).cpu(), return_inverse=True)
+        optimum = analytic_optimum(cfg.N, cfg.r_L, rates.numpy(), cfg.tau_p).productivity
+        inverse = torch.as_tensor(1.0 / optimum, dtype=torch.float32).reshape(-1)
+        return inverse[where].to(self.device)
+
     def _observation(self, code: torch.Tensor | None = None) -> dict:
         obs = self.sim.observe(self._swarms, code)
         return {
@@ -149,8 +181,13 @@ class SacrificeEnv(EnvBase):
                 mask = None if nested is None else nested.reshape(B, -1).any(dim=1)
         if self._swarms is None or mask is None:
             self._swarms = self.sim.init(B, self._generator)
+            if self.reward_scale == "optimum":
+                self._scale = self._inverse_optimum(self._swarms.r_int)
         else:
-            self.sim.reset(self._swarms, mask.reshape(B).to(self.device), generator=self._generator)
+            mask = mask.reshape(B).to(self.device)
+            self.sim.reset(self._swarms, mask, generator=self._generator)
+            if self.reward_scale == "optimum":
+                self._scale[mask] = self._inverse_optimum(self._swarms.r_int[mask])
         out = self._observation()
         out.update(self._flags(self._swarms.t >= self.config.n_steps))
         return self._pack(out)
@@ -189,7 +226,10 @@ class SacrificeEnv(EnvBase):
                 truncated, code = truncated.clone(), code.clone()
                 truncated[rows], code[rows] = sub.truncated, sub.code
         out = self._observation(code)
-        out[("agents", "reward")] = reward.to(torch.float32).unsqueeze(-1)
+        reward = reward.to(torch.float32)
+        if self._scale is not None:
+            reward = reward * self._scale.view(-1, 1)
+        out[("agents", "reward")] = reward.unsqueeze(-1)
         out.update(self._flags(truncated))
         return self._pack(out)
 

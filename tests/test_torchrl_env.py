@@ -163,3 +163,70 @@ def test_decision_steps_stop_each_swarm_at_its_own_end():
     # swarm 0 (t = 2, 6, 10) ends with its second env step; swarm 1 (t = 0, 4, 8) inside
     # its third, after two of the four core steps
     assert done_at == [1, 2]
+
+
+def _paired(B, seed, **kw):
+    """Two envs on one seed, one with reward_scale="optimum", reset."""
+    plain = SacrificeEnv(batch_size=B, preset="meanfield", **kw)
+    scaled = SacrificeEnv(batch_size=B, preset="meanfield", reward_scale="optimum", **kw)
+    for env in (plain, scaled):
+        env.set_seed(seed)
+    return plain, scaled, plain.reset(), scaled.reset()
+
+
+def test_reward_scale_optimum_turns_each_swarms_reward_into_its_fraction_of_the_optimum():
+    from sacrifice_env.analytic import analytic_optimum
+
+    plain, scaled, a, b = _paired(6, 3, T=20.0, r_int_range=(0.01, 100.0))
+    assert torch.equal(a["agents", "observation"], b["agents", "observation"])  # draws nothing
+    r_int = scaled._swarms.r_int
+    assert torch.equal(r_int, plain._swarms.r_int) and len(set(r_int.tolist())) == 6
+    cfg = scaled.config
+    optimum = torch.as_tensor(analytic_optimum(cfg.N, cfg.r_L, r_int.numpy(), cfg.tau_p)
+                              .productivity, dtype=torch.float32).view(-1, 1, 1)
+    total = 0.0
+    for action in _actions(6, 30, 20, 2):
+        a["agents", "action"], b["agents", "action"] = action, action.clone()
+        a, b = plain.step(a)["next"], scaled.step(b)["next"]
+        torch.testing.assert_close(b["agents", "reward"], a["agents", "reward"] / optimum,
+                                   rtol=1e-6, atol=0.0)
+        total += float(a["agents", "reward"].sum())
+    assert total > 0  # the comparison saw rewards
+
+
+def test_reward_scale_optimum_below_the_crossover_is_a_factor_five():
+    # r_int = 0.3 on meanfield: the optimum is individual switching, eq. 6,
+    # 1 / (1 + r_L tau_p) = 1 / (1 + 0.04 * 100) = 0.2
+    plain, scaled, a, b = _paired(2, 0, T=20.0, r_int=0.3, initial_pl=4)
+    assert scaled.config.r_L * scaled.config.tau_p == pytest.approx(4.0)
+    for action in _actions(2, 30, 5, 1):
+        a["agents", "action"], b["agents", "action"] = action, action.clone()
+        a, b = plain.step(a)["next"], scaled.step(b)["next"]
+        torch.testing.assert_close(b["agents", "reward"], 5 * a["agents", "reward"], rtol=1e-6,
+                                   atol=0.0)
+        assert float(a["agents", "reward"].sum()) > 0
+
+
+def test_reward_scale_follows_a_partial_reset():
+    from sacrifice_env.analytic import analytic_optimum
+
+    _, env, _, td = _paired(3, 1, T=20.0, r_int_range=(0.01, 100.0))
+    before, rates = env._scale.clone(), env._swarms.r_int.clone()
+    env.reset(td.clone().set("_reset", torch.tensor([[False], [True], [False]])))
+    assert env._swarms.r_int[1] != rates[1]  # a new draw
+    cfg = env.config
+    assert env._scale[1].item() == pytest.approx(
+        1 / float(analytic_optimum(cfg.N, cfg.r_L, env._swarms.r_int[1].item(), cfg.tau_p)
+                  .productivity), rel=1e-6)
+    assert env._scale[0] == before[0] and env._scale[2] == before[2]
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(preset="meanfield", reward_scale="fraction"), "reward_scale='fraction' unknown"),
+    (dict(preset="cylinder10", reward_scale="optimum"), "well-mixed config"),
+    (dict(preset="meanfield", T=50.0, r_int_schedule=((0, 0.3), (20.0, 10.0)),
+          reward_scale="optimum"), "no r_int_schedule"),
+])
+def test_bad_reward_scale(kw, message):
+    with pytest.raises(ValueError, match=message):
+        SacrificeEnv(batch_size=2, **kw)

@@ -171,6 +171,19 @@ def test_the_sweep_refuses_bad_thread_counts(argv, message, capsys):
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
+def test_reward_scale_reaches_the_training_env(tmp_path):
+    # the first iteration's rollout comes before any update, so it is the same with either
+    # scale; at r_int = 0.3 on meanfield the optimum is 0.2 and the scaled rewards are 5x
+    base = ["--preset", "meanfield", "--set", "r_int=0.3", "--set", "T=10.0", "--num-envs",
+            "4", "--total-iters", "1", "--minibatch", "160"]
+    plain = train(parse_args(base + ["--out", str(tmp_path / "a")]))[0]
+    scaled = train(parse_args(base + ["--reward-scale", "optimum", "--out",
+                                      str(tmp_path / "b")]))[0]
+    assert plain["productivity"] > 0
+    assert scaled["productivity"] == pytest.approx(5 * plain["productivity"], rel=1e-5)
+    assert files.load(tmp_path / "b" / "policy.pt", "policy")["args"]["reward_scale"] == "optimum"
+
+
 def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
     from train.sweep import GENERAL, point_argv, settings
 
@@ -220,6 +233,8 @@ def test_resume_refuses_arguments_that_differ_from_the_checkpoint(tmp_path):
     (["--preset", "nope"], "invalid choice: 'nope'"),
     (["--set", "r_int=-3"], "r_int=-3 out of range"),
     (["--set", "r_int"], "--set takes FIELD=VALUE"),
+    (["--preset", "cylinder10", "--reward-scale", "optimum"], "needs a well-mixed config"),
+    (["--reward-scale", "share"], "invalid choice: 'share'"),
 ])
 def test_training_config_errors_are_usage_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:

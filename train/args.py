@@ -58,6 +58,13 @@ class Args:
     "swarm" within each swarm's episode, so that a swarm whose choices change its return
     little (a low r_int under --train-set r_int_range) weighs as much in the gradient as one
     where they change it a lot"""
+    reward_scale: str = "none"
+    """the training env's reward: "none" the team productivity as the env gives it,
+    "optimum" each swarm's reward divided by the analytic optimum at its own r_int
+    (SacrificeEnv's reward_scale), so that its return is its fraction of the optimum and,
+    under --train-set r_int_range, a shortfall of 10% weighs as much at a low r_int as at
+    a high one; well-mixed presets only. The log's productivity columns are then fractions
+    of the optimum"""
     hidden: int = 64
     """units in each of the two hidden layers"""
     critic_input: str = "mean"
@@ -129,7 +136,8 @@ def decision_steps(args: Args, dt: float) -> int:
 
 # the values of options that older files do not record: what training did before they existed
 LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
-               "action_mask": False, "select": "last", "advantage_norm": "batch"}
+               "action_mask": False, "select": "last", "advantage_norm": "batch",
+               "reward_scale": "none"}
 
 
 def saved_args(saved: dict, path) -> Args:

@@ -35,7 +35,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from sacrifice_env import PRESETS, make_config
 from sacrifice_env.evaluate import evaluate
 from sacrifice_env.outputs import unwritable, write_atomic
-from sacrifice_env.torchrl_env import SacrificeEnv
+from sacrifice_env.torchrl_env import REWARD_SCALES, SacrificeEnv, check_reward_scale
 
 from . import files
 from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps,
@@ -66,9 +66,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         elif f.name in ("set", "train_set"):
             parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
                                 help=_help(f.name))
-        elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm"):
+        elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm", "reward_scale"):
             choices = {"obs_scale": OBS_SCALES, "critic_input": CRITIC_INPUTS,
-                       "select": SELECTIONS, "advantage_norm": ADVANTAGE_NORMS}[f.name]
+                       "select": SELECTIONS, "advantage_norm": ADVANTAGE_NORMS,
+                       "reward_scale": REWARD_SCALES}[f.name]
             parser.add_argument(flag, choices=choices, default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         else:
@@ -101,6 +102,7 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         cfg, train_cfg = _configs(args)
         for r_int in args.eval_r_int:
             cfg.replace(r_int=r_int)
+        check_reward_scale(args.reward_scale, train_cfg)
     except ValueError as err:
         parser.error(str(err))
     if args.eval_r_int and cfg.interactions == "spatial":
@@ -160,7 +162,8 @@ def train(args: Args) -> list[dict]:
     out = Path(args.out)
     cfg, train_cfg = _configs(args)
     per_decision = decision_steps(args, cfg.dt)
-    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision)
+    env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision,
+                       reward_scale=args.reward_scale)
     actor, critic = build_modules(cfg.N, args, cfg.window, train_cfg.obs_fields)
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy,
