@@ -13,6 +13,13 @@ of the recipe: its iterations times an iteration, its evaluations, and the once.
 first iteration of each process is left out of the medians (it warms up the allocator
 and the caches).
 Nothing else should run meanwhile: the figures are for the machine as it is.
+
+The projection is a lower bound. Measured on IPPO meanfield r_int = 0.5 (seed 0), it
+said 661 s on one thread and 526 s on two where the whole runs took 824 s and 613 s: the
+evaluation of an actor three iterations old took 3 s, while the whole runs' wall time,
+less their collection, update and setup, comes to 8-11 s an evaluation; and the
+one-thread run's iterations were slower too (a median of 18 s against 16 s; something
+else ran beside it part of the time).
 """
 
 from __future__ import annotations
