@@ -159,8 +159,8 @@ def test_a_sweep_point_runs_on_the_threads_it_is_given(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--threads", "0"], "'0' out of range: must be an integer >= 1"),
-    (["--threads", "two"], "'two' out of range: must be an integer >= 1"),
+    (["--threads", "0"], "--threads 0 out of range: must be >= 1"),
+    (["--threads", "two"], "argument --threads: invalid int value: 'two'"),
     (["--threads", "2", "--ray", "local"], "--threads 2 with --ray"),
 ])
 def test_the_sweep_refuses_bad_thread_counts(argv, message, capsys):

@@ -213,16 +213,6 @@ def _keep(policies: Path, files: dict) -> Path:
     return target
 
 
-def _threads(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} out of range: must be an integer >= 1")
-    return value
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.sweep", description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", choices=sorted(R_INT) + sorted(SPATIAL), action="append",
@@ -247,7 +237,7 @@ def main(argv=None) -> int:
     parser.add_argument("--train-args", default="", metavar="FLAGS",
                         help="train.mappo flags added to every run's settings, e.g. "
                              "\"--total-iters 5\" for a quick look (they override the recipe)")
-    parser.add_argument("--threads", type=_threads, default=1, metavar="N",
+    parser.add_argument("--threads", type=int, default=1, metavar="N",
                         help="torch threads of each run (default 1, for two runs at a time "
                              "on two cores; all the cores for a single run alone)")
     parser.add_argument("--ray", metavar="ADDRESS", default=None,
@@ -255,6 +245,8 @@ def main(argv=None) -> int:
                              "this machine is in), local (a new Ray on this machine) or a "
                              "cluster's address; default: one after the other here")
     args = parser.parse_args(argv)
+    if args.threads < 1:  # as train.mappo checks its counts
+        parser.error(f"--threads {args.threads} out of range: must be >= 1")
     if args.ray is not None and args.threads != 1:
         parser.error(f"--threads {args.threads} with --ray: a Ray task holds one CPU, so its "
                      "run takes one thread")
