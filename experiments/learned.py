@@ -37,7 +37,11 @@ NOTES = {
     "paper_abm": "Steady state (last half of T = 200 s, 64 runs per policy; {seeds}). "
     "The mean-field optimum assumes memoryless loss and basic collaboration; `paper_abm` has "
     "deterministic loss and smart collaboration, so simulated strategies can beat it (optimal "
-    "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here.",
+    "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here. "
+    "Below the crossover (r_int = 1, 3) individual switching keeps the swarm in lockstep, "
+    "and the 100 s window catches 7 of its productive phases where the long-run share is "
+    "7.4, which puts it below rules that switch after a random delay: see the lockstep "
+    "section.",
 }
 FEEDBACK_NOTE = (
     "\"feedback\" is this project's rule beyond the paper (`baselines/feedback.py`): a lost "

@@ -451,6 +451,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "against the team reward's runs |",
         "| `pool.csv`, `pool.png` | the size of the pool of PLs where the optimum is a fixed "
         "pool: how much each decentralised rule's wandering pool explains of its gap |",
+        "| `lockstep.csv`, `lockstep.png` | `paper_abm` below its crossover: the swarm in "
+        "lockstep under individual switching, and the learned tables' 200 s episode against "
+        "one of 2,000 s |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -493,6 +496,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         from .pool import readme_section as pool_section
 
         lines += [""] + pool_section(out)
+    if (out / "lockstep.csv").exists():  # only once learned policies exist
+        from .lockstep import readme_section as lockstep_section
+
+        lines += [""] + lockstep_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -507,7 +514,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
 
 
 STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma", "pool",
-         "benchmark", "sensitivity")
+         "lockstep", "benchmark", "sensitivity")
 
 
 class StepsError(ValueError):
@@ -582,6 +589,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         pool(out)
         done("pool of PLs", start)
+    if "lockstep" in steps and list((out / "policies").glob("*.pt")) and not quick:
+        from .lockstep import lockstep
+
+        start = time.perf_counter()
+        lockstep(out)
+        done("lockstep", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 
