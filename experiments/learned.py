@@ -225,11 +225,11 @@ SEARCH_RUNS = 16  # runs per N_PL in the search for the best fixed configuration
 SEARCH_SEED = 1000  # the searches' own seed, never the evaluation's
 
 
-def best_fixed_by_simulation(cfg, metric: str = "steady", runs: int = SEARCH_RUNS) -> int:
-    """The N_PL (0..N) whose fixed configuration has the highest simulated ``metric``
-    (``"steady"`` or ``"episode"``), ``runs`` runs each on the search seed: the best fixed
-    mode of the simulation, which need not be eq. 3's (``paper_abm`` has deterministic loss
-    and smart collaboration)."""
+def fixed_by_simulation(cfg, metric: str = "steady", runs: int = SEARCH_RUNS) -> np.ndarray:
+    """The simulated ``metric`` (``"steady"`` or ``"episode"``) of the fixed configuration
+    with N_PL = 0..N PLs, the mean of ``runs`` runs each on the search seed: eq. 2's curve
+    as the simulation gives it, which need not follow eq. 2 (``paper_abm`` has
+    deterministic loss and smart collaboration)."""
     import torch
 
     from baselines import FixedModes
@@ -237,8 +237,14 @@ def best_fixed_by_simulation(cfg, metric: str = "steady", runs: int = SEARCH_RUN
     counts = torch.arange(cfg.N + 1).repeat_interleave(runs)
     initial = torch.arange(cfg.N).view(1, -1) < counts.view(-1, 1)
     res = evaluate(FixedModes(0), cfg, len(counts), seed=SEARCH_SEED, initial_pl=initial)
-    means = torch.as_tensor(getattr(res, metric)).view(cfg.N + 1, runs).mean(dim=1)
-    return int(means.argmax())
+    return np.asarray(getattr(res, metric), dtype=float).reshape(cfg.N + 1, runs).mean(axis=1)
+
+
+def best_fixed_by_simulation(cfg, metric: str = "steady", runs: int = SEARCH_RUNS) -> int:
+    """The N_PL (0..N) whose fixed configuration has the highest simulated ``metric``
+    (:func:`fixed_by_simulation`): the best fixed mode of the simulation, which need not be
+    eq. 3's."""
+    return int(fixed_by_simulation(cfg, metric, runs).argmax())
 
 
 def _row(base: dict, strategy: str, analytic_value: float, per_seed: list, seeds: list) -> dict:

@@ -44,19 +44,49 @@ def test_the_pool_step_averages_eq2_over_each_policys_pool_sizes(tmp_path, monke
     policies = tmp_path / "policies"
     policies.mkdir()
     shutil.copy(POLICIES / "mappo_meanfield_rint3_seed0.pt", policies)
-    rows = pool.pool(tmp_path, policies, runs=4, fields={"T": 100.0}, points=(3.0,))
+    rows = pool.pool(tmp_path, policies, runs=4, fields={"T": 100.0},
+                     points=(("meanfield", 3.0),))
     assert [r["policy"] for r in rows] == ["optimal_fixed", "feedback", "mappo"]
     cfg = make_config("meanfield", r_int=3.0)
     n_best = int(analytic.optimal_fixed_n_pl(cfg.N, cfg.r_L, 3.0))
     fixed = rows[0]
-    assert fixed["pl_mean"] == n_best and fixed["pl_sd"] == 0.0
-    assert fixed["eq2_over_sizes"] == pytest.approx(fixed["eq2_best"])
+    assert fixed["pl_mean"] == n_best and fixed["pl_sd"] == 0.0 and fixed["curve"] == "eq. 2"
+    assert fixed["curve_best"] == pytest.approx(
+        analytic.fixed_mode_productivity(cfg.N, n_best, cfg.r_L, 3.0))
+    assert fixed["curve_over_sizes"] == pytest.approx(fixed["curve_best"])
     # eq. 2's best integer pool is the most any distribution of pool sizes can average to
-    assert all(r["eq2_over_sizes"] <= r["eq2_best"] + 1e-12 for r in rows)
+    assert all(r["curve_over_sizes"] <= r["curve_best"] + 1e-12 for r in rows)
     assert rows[2]["training_seeds"] == "0" and rows[2]["runs"] == 4
     assert (tmp_path / "pool.csv").exists() and (tmp_path / "pool.png").exists()
     section = pool.readme_section(tmp_path)
-    assert sum(line.startswith("| 3 |") for line in section) == 3
+    assert sum(line.startswith("| meanfield | 3 |") for line in section) == 3
+
+
+def test_on_paper_abm_the_pool_is_held_against_the_simulated_fixed_configurations(
+        tmp_path, monkeypatch):
+    from experiments import learned, pool
+
+    rule = FeedbackSwitching(1.0, 0.025, 0.15)
+    monkeypatch.setattr(learned, "feedback_policy",
+                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
+    fields = {"T": 20.0, "N": 10}
+    rows = pool.pool(tmp_path, tmp_path / "none", runs=3, fields=fields,
+                     points=(("paper_abm", 10.0),))
+    assert [r["policy"] for r in rows] == ["best_fixed_sim", "feedback"]
+    cfg = make_config("paper_abm", r_int=10.0, **fields)
+    curve = learned.fixed_by_simulation(cfg)
+    fixed = rows[0]
+    # the fixed row is the simulation's best N_PL, held at every step, and the curve's value
+    # there is that search's own simulation of it (other runs than the evaluation's)
+    assert fixed["n_pl_best"] == int(curve.argmax())
+    assert fixed["curve"] == "simulated fixed" and fixed["pl_sd"] == 0.0
+    assert fixed["pl_mean"] == fixed["n_pl_best"]
+    assert fixed["curve_best"] == pytest.approx(curve.max())
+    assert fixed["curve_over_sizes"] == pytest.approx(curve.max())
+    # eq. 2 is not paper_abm's model: the simulated curve differs from it
+    eq2 = analytic.fixed_mode_productivity(cfg.N, np.arange(cfg.N + 1), cfg.r_L, 10.0)
+    assert np.abs(curve - eq2).max() > 0.02
+    assert all(r["curve_over_sizes"] <= r["curve_best"] + 1e-12 for r in rows)
 
 
 def test_the_pool_points_are_the_sweeps_points_above_the_crossover():
@@ -64,8 +94,9 @@ def test_the_pool_points_are_the_sweeps_points_above_the_crossover():
     from train.sweep import R_INT
 
     points = pool_points()
-    assert points and set(points) <= set(R_INT["meanfield"])
-    for r_int in R_INT["meanfield"]:
-        cfg = make_config("meanfield", r_int=r_int)
-        opt = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
-        assert (r_int in points) == (str(opt.strategy) == "fixed")
+    assert {p for p, _ in points} == {"meanfield", "paper_abm"}
+    for preset in ("meanfield", "paper_abm"):
+        for r_int in R_INT[preset]:
+            cfg = make_config(preset, r_int=r_int)
+            opt = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+            assert ((preset, r_int) in points) == (str(opt.strategy) == "fixed")
