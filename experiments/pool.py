@@ -15,9 +15,9 @@ what pools of those sizes would give if each size held long enough for the swarm
 settle, so it shows how much of a policy's gap to the fixed pool the wandering alone
 explains. The fixed pool's productivity per N_PL is eq. 2 on ``meanfield``, whose
 assumptions it shares; on ``paper_abm``, whose deterministic loss and smart collaboration
-eq. 2 does not model, it is the simulated fixed configuration at every N_PL (the tables'
-search for the best fixed N_PL: 16 runs each, seed 1000), and the fixed row is that
-search's best N_PL.
+eq. 2 does not model, it is the simulated fixed configuration at every N_PL (as the
+tables' search for the best fixed N_PL, on its seed 1000, but with the evaluation's 64 runs
+each), and the fixed row is its best N_PL.
 """
 
 from __future__ import annotations
@@ -60,7 +60,9 @@ def fixed_curve(cfg) -> np.ndarray:
         sizes = np.arange(cfg.N + 1)
         return np.asarray(analytic.fixed_mode_productivity(cfg.N, sizes, cfg.r_L, cfg.r_int),
                           dtype=float)
-    return fixed_by_simulation(cfg)
+    # as many runs per N_PL as the evaluation gives a policy: with the search's 16 the
+    # curve's noise (about 0.005) is as large as the gaps it is meant to explain
+    return fixed_by_simulation(cfg, runs=EVAL_RUNS)
 
 
 def pool_row(base: dict, name: str, results: list, seeds: list[str], curve: np.ndarray) -> dict:
@@ -135,7 +137,7 @@ def pool(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
             f"policy or training seed, seed {EVAL_SEED}, steady state = last half; pl_mean, "
             f"pl_sd: the number of PLs over the steady swarm-steps; curve_over_sizes: the "
             f"fixed pool's productivity per N_PL (curve: eq. 2, or the simulated fixed "
-            f"configurations, 16 runs each, seed 1000) averaged over that distribution; "
+            f"configurations, {EVAL_RUNS} runs each, seed 1000) averaged over that distribution; "
             f"policies from {policies}; commit {commit()}")
     write_atomic(out / "pool.csv", csv_text(rows, prov))
     _figure(out, rows, {point: curve for point, (_, curve) in zip(points, values)})
@@ -194,7 +196,7 @@ def readme_section(out: Path) -> list[str]:
         "seeds pooled), and the fixed pool's productivity averaged over that distribution: "
         "what pools of those sizes would give if each held until the swarm settled. The "
         "fixed pool's productivity per N_PL is eq. 2 on `meanfield`; on `paper_abm`, which "
-        "eq. 2 does not model, it is the simulated fixed configuration at every N_PL (16 runs "
+        "eq. 2 does not model, it is the simulated fixed configuration at every N_PL (64 runs "
         "each, seed 1000), and the fixed row is its best N_PL.",
         "",
         "| preset | r_int | policy | productivity | PLs, mean ± sd | fixed pool over the "

@@ -74,7 +74,7 @@ def test_on_paper_abm_the_pool_is_held_against_the_simulated_fixed_configuration
                      points=(("paper_abm", 10.0),))
     assert [r["policy"] for r in rows] == ["best_fixed_sim", "feedback"]
     cfg = make_config("paper_abm", r_int=10.0, **fields)
-    curve = learned.fixed_by_simulation(cfg)
+    curve = pool.fixed_curve(cfg)
     fixed = rows[0]
     # the fixed row is the simulation's best N_PL, held at every step, and the curve's value
     # there is that search's own simulation of it (other runs than the evaluation's)
