@@ -178,7 +178,7 @@ def _figure(out: Path, rows: list[dict], curves: dict) -> None:
             ax.set_xlabel("number of PLs (mean ± sd over the steady state)")
             ax.set_ylabel("steady productivity")
             ax.set_title(f"{preset}, r_int = {r_int:g}/s")
-            ax.legend(fontsize=7, loc="lower right")
+            ax.legend(fontsize=7, loc="best")
     fig.suptitle("The pool of PLs: a fixed one against decentralised rules")
     fig.tight_layout()
     save_figure(fig, out / "pool.png")
