@@ -156,10 +156,12 @@ def _figure(out: Path, rows: list[dict], curves: dict) -> None:
                              squeeze=False)
     colors = {"optimal_fixed": "k", "best_fixed_sim": "k", "feedback": "tab:green",
               "mappo": "tab:blue", "ippo": "tab:orange", GENERALIST: "tab:purple"}
+    spare = []
     for line, preset in zip(axes, presets):
         points = [(q, r) for q, r in curves if q == preset]
         for ax in line[len(points):]:
-            ax.set_visible(False)
+            ax.axis("off")
+            spare.append(ax)
         for ax, (_, r_int) in zip(line, points):
             curve = curves[(preset, r_int)]
             ax.plot(np.arange(len(curve)), curve, color="tab:gray", lw=1,
@@ -178,7 +180,17 @@ def _figure(out: Path, rows: list[dict], curves: dict) -> None:
             ax.set_xlabel("number of PLs (mean ± sd over the steady state)")
             ax.set_ylabel("steady productivity")
             ax.set_title(f"{preset}, r_int = {r_int:g}/s")
-            ax.legend(fontsize=7, loc="best")
+    # one legend for every panel, in a spare panel if there is one (a legend inside a panel
+    # covers some policy's point), else under the panels
+    legend = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    if spare:
+        spare[0].legend(legend.values(), legend.keys(), loc="center", fontsize=9)
+    else:
+        fig.legend(legend.values(), legend.keys(), loc="lower center", ncol=len(legend),
+                   fontsize=8)
     fig.suptitle("The pool of PLs: a fixed one against decentralised rules")
     fig.tight_layout()
     save_figure(fig, out / "pool.png")
