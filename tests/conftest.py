@@ -195,3 +195,25 @@ def _assert_equal_tree(u, v, where):
         np.testing.assert_array_equal(u, v, err_msg=where)
     else:
         assert type(u) is type(v) and u == v, f"{where}: {u!r} != {v!r}"
+
+
+def stub_feedback_search(monkeypatch, rule) -> None:
+    """Make the experiments' feedback rule ``rule`` at every point, instead of searching
+    for it (a search takes minutes): for tests of the steps that evaluate it."""
+    from baselines.feedback import SearchResult
+    from experiments import learned
+
+    monkeypatch.setattr(learned, "feedback_policy",
+                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
+
+
+def committed_policies(folder, *names: str):
+    """``folder`` holding copies of the committed trained policies ``names``."""
+    import shutil
+    from pathlib import Path
+
+    committed = Path(__file__).resolve().parents[1] / "results" / "policies"
+    folder.mkdir()
+    for name in names:
+        shutil.copy(committed / name, folder)
+    return folder

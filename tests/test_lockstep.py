@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import math
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import committed_policies, stub_feedback_search
 
 from baselines import IndividualSwitching
-from baselines.feedback import FeedbackSwitching, SearchResult
+from baselines.feedback import FeedbackSwitching
 from sacrifice_env import analytic, make_config
 from sacrifice_env.evaluate import evaluate
-
-POLICIES = Path(__file__).resolve().parents[1] / "results" / "policies"
 
 
 def test_a_shorter_episode_is_the_longer_one_cut_short():
@@ -58,14 +55,10 @@ def test_individual_switching_moves_the_swarm_in_lockstep_and_the_window_sees_se
 
 
 def test_the_lockstep_step_compares_both_lengths_against_the_best_baseline(tmp_path, monkeypatch):
-    from experiments import learned, lockstep
+    from experiments import lockstep
 
-    rule = FeedbackSwitching(4.0, 1.2, 3.2)
-    monkeypatch.setattr(learned, "feedback_policy",
-                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
-    policies = tmp_path / "policies"
-    policies.mkdir()
-    shutil.copy(POLICIES / "mappo_paper_abm_rint3_seed2.pt", policies)
+    stub_feedback_search(monkeypatch, FeedbackSwitching(4.0, 1.2, 3.2))
+    policies = committed_policies(tmp_path / "policies", "mappo_paper_abm_rint3_seed2.pt")
     rows = lockstep.lockstep(tmp_path, policies, runs=2, fields={"T": 40.0}, points=(3.0,),
                              long_T=80.0)
     names = ["individual", "individual_grid", "adaptive", "feedback", "mappo"]

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import shutil
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import committed_policies, stub_feedback_search
 
 from baselines import FixedModes, IndividualSwitching
-from baselines.feedback import FeedbackSwitching, SearchResult
+from baselines.feedback import FeedbackSwitching
 from sacrifice_env import analytic, make_config
 from sacrifice_env.evaluate import evaluate
 from sacrifice_env.state import AgentState
-
-POLICIES = Path(__file__).resolve().parents[1] / "results" / "policies"
 
 
 def test_fixed_modes_hold_exactly_their_pool_at_every_steady_step():
@@ -36,14 +32,10 @@ def test_the_mean_pool_size_is_n_times_the_share_of_robot_steps_in_pl():
 
 
 def test_the_pool_step_averages_eq2_over_each_policys_pool_sizes(tmp_path, monkeypatch):
-    from experiments import learned, pool
+    from experiments import pool
 
-    rule = FeedbackSwitching(1.0, 0.005, 0.015)
-    monkeypatch.setattr(learned, "feedback_policy",
-                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
-    policies = tmp_path / "policies"
-    policies.mkdir()
-    shutil.copy(POLICIES / "mappo_meanfield_rint3_seed0.pt", policies)
+    stub_feedback_search(monkeypatch, FeedbackSwitching(1.0, 0.005, 0.015))
+    policies = committed_policies(tmp_path / "policies", "mappo_meanfield_rint3_seed0.pt")
     rows = pool.pool(tmp_path, policies, runs=4, fields={"T": 100.0},
                      points=(("meanfield", 3.0),))
     assert [r["policy"] for r in rows] == ["optimal_fixed", "feedback", "mappo"]
@@ -64,11 +56,9 @@ def test_the_pool_step_averages_eq2_over_each_policys_pool_sizes(tmp_path, monke
 
 def test_on_paper_abm_the_pool_is_held_against_the_simulated_fixed_configurations(
         tmp_path, monkeypatch):
-    from experiments import learned, pool
+    from experiments import pool
 
-    rule = FeedbackSwitching(1.0, 0.025, 0.15)
-    monkeypatch.setattr(learned, "feedback_policy",
-                        lambda cfg, cache, **kw: SearchResult(rule, 0.0, 1))
+    stub_feedback_search(monkeypatch, FeedbackSwitching(1.0, 0.025, 0.15))
     fields = {"T": 20.0, "N": 10}
     rows = pool.pool(tmp_path, tmp_path / "none", runs=3, fields=fields,
                      points=(("paper_abm", 10.0),))
