@@ -11,7 +11,7 @@ work for the others, and selfish robots should fall back to eq. 6's productivity
 
 For each point of :data:`train.sweep.DILEMMA`, this step evaluates MAPPO and IPPO trained
 with each reward. Each training seed is evaluated on the evaluation's protocol
-(``experiments.learned``: 64 runs, seed 7, the steady state of the paper's start), and the
+(``experiments.learned``: its runs, seed 7, the steady state of the paper's start), and the
 seeds are pooled. It also reports where each swarm's robots spend the steady state (the
 fractions in PL and PL_dagger and of lost DRs), which shows whether a pool of PLs formed.
 """
@@ -55,7 +55,7 @@ def _row(base: dict, name: str, reward: str, results: list, seeds: list[str]) ->
             "frac_lost": float(occupancy[AgentState.DR_Lost])}
 
 
-def point(r_int: float, policies: Path, runs: int = EVAL_RUNS,
+def point(r_int: float, policies: Path, runs: int = EVAL_RUNS[PRESET],
           fields: dict | None = None) -> list[dict]:
     """Every row of one r_int: the references, then each (algorithm, reward) trained;
     ``fields`` overrides the preset's config (tests shorten the episode)."""
@@ -84,7 +84,7 @@ def point(r_int: float, policies: Path, runs: int = EVAL_RUNS,
     return rows
 
 
-def dilemma(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
+def dilemma(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS[PRESET],
             fields: dict | None = None) -> list[dict]:
     """Evaluate every dilemma point; write ``dilemma.csv`` and ``dilemma.png``."""
     from sacrifice_env.points import run_all
@@ -135,13 +135,14 @@ def _figure(out: Path, rows: list[dict]) -> None:
 def readme_section(out: Path) -> list[str]:
     """The dilemma part of results/README.md."""
     rows = read_csv(out / "dilemma.csv")
+    runs = rows[0]["runs"]  # the first row is a reference, one evaluation
     lines = [
         "## The sacrifice dilemma: individual against team rewards (`dilemma.csv`, `.png`)",
         "",
         "MAPPO and IPPO trained with the same recipe, once rewarding every robot with the "
         "swarm's productivity (team) and once with its own (individual; MAPPO's critic then "
-        "reads each robot's observation beside the swarm's mean). Steady state, 64 runs per "
-        "training seed at seed 7, seeds pooled. PL, PL† and lost: the share of robot-steps "
+        f"reads each robot's observation beside the swarm's mean). Steady state, {runs} runs "
+        "per training seed at seed 7, seeds pooled. PL, PL† and lost: the share of robot-steps "
         "in each in the steady state.",
         "",
         "| r_int | policy | reward | productivity | / optimum | seeds | PL | PL† | lost |",

@@ -4,8 +4,8 @@ For each preset and r_int of the training sweep (``train.sweep``): the analytic 
 (and the family that attains it), eqs. 2, 6 and 7 for the optimal fixed configuration,
 individual switching and the adaptive rule, the same baselines simulated (and individual
 switching on the learned policies' decision grid, their reference where it is the
-optimum), and every trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS`` runs
-of the full-length episode (steady state: the last half). Learned policies act by sampling, as in training.
+optimum), and every trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS[preset]``
+runs of the full-length episode (steady state: the last half). Learned policies act by sampling, as in training.
 The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
 95% interval; the per-seed means are kept as well, so the spread between seeds shows.
 
@@ -29,12 +29,12 @@ from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
 NOTES = {
-    "meanfield": "Steady state (last half of T = 1000 s, 64 runs per policy; {seeds}). "
+    "meanfield": "Steady state (last half of T = 1000 s, {runs} runs per policy; {seeds}). "
     "The simulated adaptive rule uses each robot's own windowed "
     "rate, about 2 r_int / N, so at alpha = 0.01 it switches about 15 times faster than eq. 7's "
     "r_MS = alpha / r_int and sits near individual switching below the crossover; the "
     "\"adaptive eq. 7\" ratio compares with the paper's analytic scheme.",
-    "paper_abm": "Steady state (last half of T = 200 s, 64 runs per policy; {seeds}). "
+    "paper_abm": "Steady state (last half of T = 200 s, {runs} runs per policy; {seeds}). "
     "The mean-field optimum assumes memoryless loss and basic collaboration; `paper_abm` has "
     "deterministic loss and smart collaboration, so simulated strategies can beat it (optimal "
     "fixed does at r_int >= 10): the best simulated baseline is the fairer reference here. "
@@ -51,7 +51,13 @@ FEEDBACK_NOTE = (
     "each, the best {top} rerun on {confirm}; seeds 1000-1001, never the evaluation's); rates "
     "in 1/s, per r_int: {params}. \"best fixed (sim)\" is the N_PL whose fixed configuration simulates best "
     "(16 runs per N_PL, seed 1000), per r_int: {fixed}.")
-EVAL_RUNS = 64
+# Runs per policy or training seed, per preset. One meanfield run's steady value scatters
+# by about 0.02, a tenth of the optimum, so with 64 runs a table's 95% intervals were
+# +-0.005 (2.5% of the optimum at r_int <= 0.7), as wide as the gaps they were meant to
+# tell apart, and a pooled MAPPO value moved by 0.005 from one evaluation seed to another.
+# 512 runs take 10-15 s a policy there. paper_abm's runs differ little (intervals of
+# +-0.0002-0.002 with 64) and cost ten times as much.
+EVAL_RUNS = {"meanfield": 512, "paper_abm": 64}
 EVAL_SEED = 7
 ALPHA = PAPER_ALPHA  # Fig. 4's alpha on meanfield; Fig. 5c's on paper_abm
 PRESETS = ("meanfield", "paper_abm")
@@ -119,7 +125,7 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
     analytic_values[GRID_ROW] = float(analytic.individual_switching_productivity(
         cfg.r_L, cfg.tau_p, decision_every=steps * cfg.dt))
     for name, policy in baselines.items():
-        steady = evaluate(policy, cfg, EVAL_RUNS, seed=EVAL_SEED).steady
+        steady = evaluate(policy, cfg, EVAL_RUNS[preset], seed=EVAL_SEED).steady
         row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
         rows.append({**row, "parameters": parameters.get(name, "")})
     for algo in ALGOS:
@@ -136,7 +142,8 @@ def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> 
 
     if not files:
         return []
-    per_seed = [evaluate(LearnedPolicy(f), cfg, EVAL_RUNS, seed=EVAL_SEED).steady for f in files]
+    runs = EVAL_RUNS[cfg.preset]
+    per_seed = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED).steady for f in files]
     seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]
     return [{**_row(base, name, float("nan"), per_seed, seeds), "parameters": parameters}]
 
@@ -280,7 +287,7 @@ def learned(out: Path, policies: Path | None = None, ray: str | None = None,
     for p, rows in by_preset.items():
         cfg = make_config(p)
         prov = (f"sacrifice reproduce (learned policies): preset {p} (N={cfg.N}, T={cfg.T:g}, "
-                f"dt={cfg.dt:g}), r_int in {list(grid[p])}, {EVAL_RUNS} runs per policy, "
+                f"dt={cfg.dt:g}), r_int in {list(grid[p])}, {EVAL_RUNS[p]} runs per policy, "
                 f"seed {EVAL_SEED}, steady state = last half; adaptive alpha={ALPHA[p]:g} "
                 f"(rate=all); policies from {policies}; commit {commit()}")
         write_atomic(out / f"learned_{p}.csv", csv_text(rows, prov))
@@ -426,8 +433,9 @@ def training_costs(policies: Path) -> dict[str, dict]:
     return costs
 
 
-def _seed_text(policies: Path, preset: str) -> str:
-    """How many training seeds each algorithm pools, from the policy files' names."""
+def _seed_text(policies: Path, preset: str, runs: int) -> str:
+    """How many training seeds each algorithm pools, from the policy files' names, with
+    ``runs`` per seed."""
     parts = []
     for algo in ALGOS:
         seeds = {f.name.rsplit("_seed", 1)[1] for f in Path(policies).glob(f"{algo}_{preset}_rint*_seed*.pt")
@@ -435,10 +443,10 @@ def _seed_text(policies: Path, preset: str) -> str:
         if seeds:
             many = "s" if len(seeds) > 1 else ""
             parts.append(f"{algo.upper()} pools {len(seeds)} training seed{many}, "
-                         f"{len(seeds) * EVAL_RUNS} runs")
+                         f"{len(seeds) * runs} runs")
     seeds = list(Path(policies).glob(GENERALIST_GLOB))
     if seeds:
-        parts.append(f"the generalist pools {len(seeds)}, {len(seeds) * EVAL_RUNS} runs")
+        parts.append(f"the generalist pools {len(seeds)}, {len(seeds) * runs} runs")
     return "; ".join(parts) if parts else "no trained policies"
 
 
@@ -530,7 +538,9 @@ def readme_section(out: Path) -> list[str]:
             cells += [cell(r, s) for s in BASELINE_ROWS + LEARNED]
             lines.append("| " + " | ".join(cells + ratios).replace("nan", "") + " |")
         lines.append("")
-        lines.append(NOTES[preset].format(seeds=_seed_text(out / "policies", preset)))
+        runs = int(next(row["runs"] for (_, s), row in table.items() if s == "adaptive"))
+        lines.append(NOTES[preset].format(runs=runs,
+                                          seeds=_seed_text(out / "policies", preset, runs)))
         lines.append("")
         search = FEEDBACK_SEARCH[preset]
         lines.append(FEEDBACK_NOTE.format(

@@ -8,7 +8,8 @@ optimum, so a pool whose size wanders loses productivity even when its mean is r
 
 At each point of the training sweep (both presets) whose analytic optimum is a fixed pool,
 this step evaluates every policy on the learned tables' protocol (``experiments.learned``:
-64 runs a policy or training seed, seed 7, the steady state of the paper's start). For each
+``EVAL_RUNS[preset]`` runs a policy or training seed, seed 7, the steady state of the
+paper's start). For each
 it reports the distribution of the number of PLs over the steady swarm-steps: its mean,
 its standard deviation, and the fixed pool's productivity averaged over it. That average is
 what pools of those sizes would give if each size held long enough for the swarm to
@@ -16,8 +17,8 @@ settle, so it shows how much of a policy's gap to the fixed pool the wandering a
 explains. The fixed pool's productivity per N_PL is eq. 2 on ``meanfield``, whose
 assumptions it shares; on ``paper_abm``, whose deterministic loss and smart collaboration
 eq. 2 does not model, it is the simulated fixed configuration at every N_PL (as the
-tables' search for the best fixed N_PL, on its seed 1000, but with the evaluation's 64 runs
-each), and the fixed row is its best N_PL.
+tables' search for the best fixed N_PL, on its seed 1000, but with as many runs each as
+the evaluation gives a policy), and the fixed row is its best N_PL.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def fixed_curve(cfg) -> np.ndarray:
                           dtype=float)
     # as many runs per N_PL as the evaluation gives a policy: with the search's 16 the
     # curve's noise (about 0.005) is as large as the gaps it is meant to explain
-    return fixed_by_simulation(cfg, runs=EVAL_RUNS)
+    return fixed_by_simulation(cfg, runs=EVAL_RUNS[cfg.preset])
 
 
 def pool_row(base: dict, name: str, results: list, seeds: list[str], curve: np.ndarray) -> dict:
@@ -77,10 +78,11 @@ def pool_row(base: dict, name: str, results: list, seeds: list[str], curve: np.n
             "pl_mean": mean, "pl_sd": sd, "curve_over_sizes": float(share @ curve)}
 
 
-def point(preset: str, r_int: float, policies: Path, runs: int = EVAL_RUNS,
+def point(preset: str, r_int: float, policies: Path, runs: int | None = None,
           search_cache: str | None = None,
           fields: dict | None = None) -> tuple[list[dict], np.ndarray]:
     """Every row of one (preset, r_int), and the fixed pool's productivity per N_PL;
+    ``runs`` per policy or training seed (default: the tables', ``EVAL_RUNS[preset]``),
     ``fields`` overrides the preset's config (tests)."""
     import torch
 
@@ -91,6 +93,7 @@ def point(preset: str, r_int: float, policies: Path, runs: int = EVAL_RUNS,
     from .learned import feedback_policy
 
     torch.set_num_threads(1)
+    runs = EVAL_RUNS[preset] if runs is None else runs
     cfg = make_config(preset, r_int=r_int, **(fields or {}))
     curve = fixed_curve(cfg)
     if preset == "meanfield":  # eq. 3's integer: eq. 2's best
@@ -117,7 +120,7 @@ def point(preset: str, r_int: float, policies: Path, runs: int = EVAL_RUNS,
     return rows, curve
 
 
-def pool(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
+def pool(out: Path, policies: Path | None = None, runs: int | None = None,
          fields: dict | None = None,
          points: tuple[tuple[str, float], ...] | None = None) -> list[dict]:
     """Evaluate every pool point; write ``pool.csv`` and ``pool.png``."""
@@ -132,12 +135,15 @@ def pool(out: Path, policies: Path | None = None, runs: int = EVAL_RUNS,
                      what="pool point", job="pool evaluation", workers=os.cpu_count() or 1,
                      desc="pool points")
     rows = [row for point_rows, _ in values for row in point_rows]
+    runs_text = runs if runs is not None else ", ".join(
+        f"{EVAL_RUNS[p]} on {p}" for p in dict.fromkeys(p for p, _ in points))
     prov = (f"sacrifice reproduce (the size of the pool of PLs): (preset, r_int) in "
-            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs} runs per "
+            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs_text} runs per "
             f"policy or training seed, seed {EVAL_SEED}, steady state = last half; pl_mean, "
             f"pl_sd: the number of PLs over the steady swarm-steps; curve_over_sizes: the "
             f"fixed pool's productivity per N_PL (curve: eq. 2, or the simulated fixed "
-            f"configurations, {EVAL_RUNS} runs each, seed 1000) averaged over that distribution; "
+            f"configurations, {EVAL_RUNS['paper_abm']} runs each, seed 1000) averaged over that "
+            f"distribution; "
             f"policies from {policies}; commit {commit()}")
     write_atomic(out / "pool.csv", csv_text(rows, prov))
     _figure(out, rows, {point: curve for point, (_, curve) in zip(points, values)})
@@ -200,16 +206,20 @@ def _figure(out: Path, rows: list[dict], curves: dict) -> None:
 def readme_section(out: Path) -> list[str]:
     """The pool part of results/README.md."""
     rows = read_csv(out / "pool.csv")
+    first = {}
+    for r in rows:  # a point's first row is the fixed pool's, one evaluation: a policy's runs
+        first.setdefault(r["preset"], r)
+    runs = ", ".join(f"{r['runs']} on `{p}`" for p, r in first.items())
     lines = [
         "## The size of the pool of PLs (`pool.csv`, `pool.png`)",
         "",
         "Where the optimum is a fixed pool, the decentralised rules' pools wander. The number "
-        "of PLs over the steady swarm-steps (64 runs per policy or training seed, seed 7, "
-        "seeds pooled), and the fixed pool's productivity averaged over that distribution: "
+        f"of PLs over the steady swarm-steps ({runs} runs per policy or training seed, seed "
+        "7, seeds pooled), and the fixed pool's productivity averaged over that distribution: "
         "what pools of those sizes would give if each held until the swarm settled. The "
         "fixed pool's productivity per N_PL is eq. 2 on `meanfield`; on `paper_abm`, which "
-        "eq. 2 does not model, it is the simulated fixed configuration at every N_PL (64 runs "
-        "each, seed 1000), and the fixed row is its best N_PL.",
+        "eq. 2 does not model, it is the simulated fixed configuration at every N_PL (as many "
+        "runs each as a policy, seed 1000), and the fixed row is its best N_PL.",
         "",
         "| preset | r_int | policy | productivity | PLs, mean ± sd | fixed pool over the "
         "sizes | fixed pool at the best N_PL |",

@@ -395,6 +395,8 @@ def certified_section(out: Path) -> list[str]:
 
 
 def write_readme(out: Path, timings: dict[str, float]) -> None:
+    from .learned import EVAL_RUNS
+
     rows = claims(out)
     cmp_rows = read_csv(out / "compare_meanfield_rint1.csv")
     lines = [
@@ -424,7 +426,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `policies/` | the trained MAPPO and IPPO actors (`<algo>_<preset>_rint<r>_seed<s>.pt`) and "
         "their training logs (`.log.csv`), made by `python -m train.sweep` |",
         "| `learned_meanfield.csv`, `learned_paper_abm.csv`, `fig4b_learned.png` | every learned "
-        "policy and baseline simulated over the sweep's r_int (steady state, 64 runs per policy), "
+        "policy and baseline simulated over the sweep's r_int (steady state, "
+        f"{EVAL_RUNS['meanfield']} runs per policy on `meanfield`, {EVAL_RUNS['paper_abm']} on "
+        "`paper_abm`), "
         "with the analytic curves: Fig. 4b with the learned points on it |",
         "| `learning_curves.png` | every training log's periodic evaluations: evaluated "
         "steady state / analytic optimum against training frames, per r_int and seed |",

@@ -115,7 +115,8 @@ def test_the_dilemma_report_pools_seeds_and_prices_selfishness(tmp_path):
     costs = learned.training_costs(policies)
     assert costs["mappo meanfield"]["runs"] == 4
     assert costs["mappo meanfield individual reward"]["runs"] == 4
-    assert learned._seed_text(policies, "meanfield").startswith("MAPPO pools 2 training seeds")
+    assert learned._seed_text(policies, "meanfield", 3).startswith(
+        "MAPPO pools 2 training seeds, 6 runs")
     rows = dilemma(tmp_path, runs=3, fields={"T": 20.0})
     learned = [r for r in rows if r["reward"]]
     assert {(r["policy"], r["reward"], r["r_int"]) for r in learned} == {

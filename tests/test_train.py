@@ -258,7 +258,7 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert files.load(general, "policy")["args"]["train_set"] == ["r_int_range=(0.01,100)"]
     from baselines import feedback
 
-    monkeypatch.setattr(learned, "EVAL_RUNS", 3)
+    monkeypatch.setattr(learned, "EVAL_RUNS", {"meanfield": 3, "paper_abm": 3})
     monkeypatch.setattr(learned, "SEARCH_RUNS", 1)
     monkeypatch.setattr(feedback, "SWITCH_RATES", (1.0,))
     monkeypatch.setattr(feedback, "COUNTS", (0.0, float("inf")))
