@@ -214,7 +214,7 @@ def readme_section(out: Path) -> list[str]:
         "## The size of the pool of PLs (`pool.csv`, `pool.png`)",
         "",
         "Where the optimum is a fixed pool, the decentralised rules' pools wander. The number "
-        f"of PLs over the steady swarm-steps ({runs} runs per policy or training seed, seed "
+        f"of PLs over the steady swarm-steps (runs per policy or training seed: {runs}; seed "
         "7, seeds pooled), and the fixed pool's productivity averaged over that distribution: "
         "what pools of those sizes would give if each held until the swarm settled. The "
         "fixed pool's productivity per N_PL is eq. 2 on `meanfield`; on `paper_abm`, which "
