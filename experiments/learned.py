@@ -55,8 +55,9 @@ FEEDBACK_NOTE = (
 # by about 0.02, a tenth of the optimum, so with 64 runs a table's 95% intervals were
 # +-0.005 (2.5% of the optimum at r_int <= 0.7), as wide as the gaps they were meant to
 # tell apart, and a pooled MAPPO value moved by 0.005 from one evaluation seed to another.
-# 512 runs take 10-15 s a policy there. paper_abm's runs differ little (intervals of
-# +-0.0002-0.002 with 64) and cost ten times as much.
+# With 512 the whole step took 827 s against 820 s with 64: paper_abm's points, run beside
+# them, take the time. paper_abm's runs differ little (intervals of +-0.0002-0.002 with
+# 64) and cost ten times as much.
 EVAL_RUNS = {"meanfield": 512, "paper_abm": 64}
 EVAL_SEED = 7
 ALPHA = PAPER_ALPHA  # Fig. 4's alpha on meanfield; Fig. 5c's on paper_abm
