@@ -57,7 +57,7 @@ FEEDBACK_NOTE = (
 # tell apart, and a pooled MAPPO value moved by 0.005 from one evaluation seed to another.
 # With 512 the whole step took 827 s against 820 s with 64: paper_abm's points, run beside
 # them, take the time. paper_abm's runs differ little (intervals of +-0.0002-0.002 with
-# 64) and cost ten times as much.
+# 64), and each is 10,000 steps against meanfield's 4,000.
 EVAL_RUNS = {"meanfield": 512, "paper_abm": 64}
 EVAL_SEED = 7
 ALPHA = PAPER_ALPHA  # Fig. 4's alpha on meanfield; Fig. 5c's on paper_abm
