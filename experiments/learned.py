@@ -97,7 +97,6 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
     import torch
 
     from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OnGrid, OptimalFixed
-    from train.sweep import run_name
 
     torch.set_num_threads(1)
     cfg = make_config(preset, r_int=r_int)
@@ -129,20 +128,29 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
         steady = evaluate(policy, cfg, EVAL_RUNS[preset], seed=EVAL_SEED).steady
         row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
         rows.append({**row, "parameters": parameters.get(name, "")})
-    for algo in ALGOS:
-        prefix = run_name(algo, preset, r_int, 0).removesuffix("0")  # ..._seed
-        rows += _learned(algo, sorted(Path(policies).glob(prefix + "*.pt")), cfg, base, "")
-    rows += _learned(GENERALIST, sorted(Path(policies).glob(GENERALIST_GLOB)), cfg, base,
-                     "MAPPO trained on meanfield, r_int log-uniform in [0.01, 100]")
+    for name, files in policy_groups(preset, r_int, policies):
+        rows += _learned(name, files, cfg, base, GENERALIST_NOTE if name == GENERALIST else "")
     return rows
 
 
+GENERALIST_NOTE = "MAPPO trained on meanfield, r_int log-uniform in [0.01, 100]"
+
+
+def policy_groups(preset: str, r_int: float, policies) -> list[tuple[str, list[Path]]]:
+    """The learned rows of one (preset, r_int) and their policy files, one per training
+    seed: the per-point MAPPO and IPPO, then the generalist; a row without files is left out."""
+    from train.sweep import run_name
+
+    patterns = [(algo, run_name(algo, preset, r_int, 0).removesuffix("0") + "*.pt")  # ..._seed
+                for algo in ALGOS] + [(GENERALIST, GENERALIST_GLOB)]
+    groups = [(name, sorted(Path(policies).glob(pattern))) for name, pattern in patterns]
+    return [(name, files) for name, files in groups if files]
+
+
 def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> list[dict]:
-    """One row pooling the policies ``files`` (one per training seed), or none."""
+    """One row pooling the policies ``files`` (one per training seed)."""
     from train.policy import LearnedPolicy
 
-    if not files:
-        return []
     runs = EVAL_RUNS[cfg.preset]
     per_seed = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED).steady for f in files]
     seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]

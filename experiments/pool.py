@@ -34,7 +34,7 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
-from .learned import ALGOS, EVAL_RUNS, EVAL_SEED, GENERALIST, GENERALIST_GLOB, PRESETS
+from .learned import EVAL_RUNS, EVAL_SEED, GENERALIST, PRESETS, policy_groups
 
 # the fixed pool's productivity per N_PL, per preset: what "curve" names in the CSV
 CURVES = {"meanfield": "eq. 2", "paper_abm": "simulated fixed"}
@@ -88,7 +88,6 @@ def point(preset: str, r_int: float, policies: Path, runs: int | None = None,
 
     from baselines import FixedModes, OptimalFixed
     from train.policy import LearnedPolicy
-    from train.sweep import run_name
 
     from .learned import feedback_policy
 
@@ -109,14 +108,10 @@ def point(preset: str, r_int: float, policies: Path, runs: int | None = None,
                          ("feedback", feedback_policy(cfg, search_cache).policy)):
         rows.append(pool_row(base, name, [evaluate(policy, cfg, runs, seed=EVAL_SEED)], [],
                              curve))
-    groups = [(algo, run_name(algo, preset, r_int, 0).removesuffix("0") + "*.pt")
-              for algo in ALGOS] + [(GENERALIST, GENERALIST_GLOB)]
-    for name, pattern in groups:
-        files = sorted(Path(policies).glob(pattern))
-        if files:
-            results = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED) for f in files]
-            seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]
-            rows.append(pool_row(base, name, results, seeds, curve))
+    for name, files in policy_groups(preset, r_int, policies):
+        results = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED) for f in files]
+        seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]
+        rows.append(pool_row(base, name, results, seeds, curve))
     return rows, curve
 
 

@@ -458,6 +458,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `lockstep.csv`, `lockstep.png` | `paper_abm` below its crossover: the swarm in "
         "lockstep under individual switching, and the learned tables' 200 s episode against "
         "one of 2,000 s |",
+        "| `heldup.csv` | every learned row of the tables evaluated again on runs of another "
+        "seed, with the difference in standard errors: which learned numbers hold up |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -504,6 +506,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         from .lockstep import readme_section as lockstep_section
 
         lines += [""] + lockstep_section(out)
+    if (out / "heldup.csv").exists():  # only once learned policies exist
+        from .heldup import readme_section as heldup_section
+
+        lines += [""] + heldup_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -518,7 +524,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
 
 
 STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma", "pool",
-         "lockstep", "benchmark", "sensitivity")
+         "lockstep", "heldup", "benchmark", "sensitivity")
 
 
 class StepsError(ValueError):
@@ -599,6 +605,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         lockstep(out)
         done("lockstep", start)
+    if "heldup" in steps and list((out / "policies").glob("*.pt")) and not quick:
+        from .heldup import heldup
+
+        start = time.perf_counter()
+        heldup(out)
+        done("held-up check", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 
