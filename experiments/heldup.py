@@ -141,7 +141,9 @@ def readme_section(out: Path) -> list[str]:
         + ", ".join(f"{n} on `{p}`" for p, n in per_seed.items()) + "), seeds pooled. "
         "z is the difference over its standard error: about N(0, 1) where the table's "
         f"number is what the policy does. Over the {len(rows)} rows, |z| is at most "
-        f"{np.abs(z).max():.2f} and above 2 in {int((np.abs(z) > 2).sum())}.",
+        f"{np.abs(z).max():.2f} and above 2 in {int((np.abs(z) > 2).sum())}. The optimum is "
+        "the mean-field family optimum, which simulated rules beat on `paper_abm`; there the "
+        "learned tables also give the ratio to the best simulated baseline.",
         "",
         "| preset | r_int | policy | table | held up | difference | z | table / optimum "
         "| held up / optimum |",

@@ -566,7 +566,10 @@ def readme_section(out: Path) -> list[str]:
             continue
         lines += [f"Time to 95% of the optimum on `{preset}` (`learning_curves.png`), from the "
                   "periodic evaluations of the training logs: the first evaluation at or above "
-                  "0.95, frames and training seconds so far (collection + update), per seed:", "",
+                  "0.95, frames and training seconds so far (collection + update), per seed. "
+                  "A periodic evaluation has the run's own few runs (16 in the recipe, on its "
+                  "own seeds), whose 95% interval is 3-8% of the optimum on `meanfield` "
+                  "below the crossover, so a first crossing there can be a high draw:", "",
                   "| algorithm | r_int | seeds at 0.95 | frames | seconds | last evaluation / optimum |",
                   "|---|---|---|---|---|---|"]
         for (algo, r), seeds in sorted(data.items()):
