@@ -9,7 +9,10 @@
 - The default comparison (``sacrifice compare``): ``compare_meanfield_rint1.{csv,png}``.
 - The learned policies committed under ``results/policies/`` (trained by ``train.sweep``,
   which is not part of this command), evaluated against the optimum and the baselines:
-  ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``.
+  ``learned_meanfield.csv``, ``learned_paper_abm.csv``, ``fig4b_learned.png``; then the
+  steps that look closer at them: the sacrifice dilemma (``dilemma.csv``) and, not with
+  ``--quick``, the pool of PLs (``pool.csv``), the swarm in lockstep (``lockstep.csv``)
+  and the tables on other runs (``heldup.csv``).
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
