@@ -41,6 +41,9 @@ REFERENCE_POLICIES = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive
 REFERENCES = "results/benchmark_references.csv"
 FIXED_SEARCH_RUNS = 16
 SCENARIO_SEARCH_RUNS = 2
+# the scenarios' searches confirm on 32 runs, as every search did when their references in
+# benchmark_references.csv were computed; the learned tables' meanfield points now use 256
+SCENARIO_CONFIRM_RUNS = 32
 # a tiny grid for --quick: two switching rates, three thresholds
 QUICK_SEARCH = dict(switch_rates=(1.0, 4.0), counts=(0.5, 2.0, 8.0), runs=1, top=2,
                     confirm_runs=2)
@@ -88,8 +91,9 @@ def feedback_rule(task: Task, quick: bool = False, search_cache: str | None = No
     if task.scenario == "paper" and search_cache is not None:
         return feedback_policy(cfg, search_cache, metric=task.metric).policy
     # the scenarios screen the grid on 2 runs a set (the learned tables' meanfield points on
-    # 4), then confirm the best 12 as those do: half the cost, the same final comparison
+    # 4), then confirm the best 12: half the cost, the same final comparison
     options["runs"] = min(options["runs"], SCENARIO_SEARCH_RUNS)
+    options["confirm_runs"] = min(options["confirm_runs"], SCENARIO_CONFIRM_RUNS)
     return search(cfg, seed=SEARCH_SEED, metric=task.metric, **options).policy
 
 

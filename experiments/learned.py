@@ -159,8 +159,12 @@ def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> 
 
 # the feedback rule's search per preset (baselines.feedback.search's arguments): a paper_abm
 # episode is 10,000 steps and its runs vary little, so it runs fewer; section 6 scores whole
-# episodes from the all-DR start, so cylinder10's rule is searched on that measure
-FEEDBACK_SEARCH = {"meanfield": dict(runs=4, top=12, confirm_runs=32),
+# episodes from the all-DR start, so cylinder10's rule is searched on that measure. On
+# meanfield the best 12 are confirmed on 256 runs: on 32 (a standard error of about 0.0035)
+# the search at r_int = 0.3 kept a rule whose confirmation was a high draw (0.2026; 0.1944
+# on the tables' 512 runs) over one that gives 0.1988; 256 keep the latter, for 178 s of
+# search against 149 s.
+FEEDBACK_SEARCH = {"meanfield": dict(runs=4, top=12, confirm_runs=256),
                    "paper_abm": dict(runs=2, top=12, confirm_runs=16),
                    "cylinder10": dict(runs=2, top=12, confirm_runs=16, metric="episode")}
 
