@@ -28,7 +28,7 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, write_atomic
 
-from .learned import EVAL_RUNS, EVAL_SEED, PRESETS, policy_groups
+from .learned import EVAL_RUNS, EVAL_SEED, PRESETS, policy_groups, runs_text
 from .learned import read as read_table
 
 HELDUP_SEED = 101  # not a training (0-2), periodic-evaluation (10,000+), search (1000-1001),
@@ -115,10 +115,9 @@ def heldup(out: Path, policies: Path | None = None, runs: int | None = None,
                                  f"r_int={r_int:g}; rebuild it (step 'learned') with these "
                                  "policies")
             rows.append(compare(row, tables[preset][key]))
-    runs_text = runs if runs is not None else ", ".join(
-        f"{EVAL_RUNS[p]} on {p}" for p in tables)
     prov = (f"sacrifice reproduce (the learned tables on other runs): (preset, r_int) in "
-            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs_text} runs "
+            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, "
+            f"{runs_text(tables, runs)} runs "
             f"per training seed, seed {seed} against the tables' seed {EVAL_SEED}, "
             f"steady state = last half, seeds pooled; z: the difference over its standard "
             f"error; policies from {policies}; commit {commit()}")

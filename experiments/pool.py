@@ -34,7 +34,7 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
-from .learned import EVAL_RUNS, EVAL_SEED, GENERALIST, PRESETS, policy_groups
+from .learned import EVAL_RUNS, EVAL_SEED, GENERALIST, PRESETS, policy_groups, runs_text
 
 # the fixed pool's productivity per N_PL, per preset: what "curve" names in the CSV
 CURVES = {"meanfield": "eq. 2", "paper_abm": "simulated fixed"}
@@ -130,10 +130,9 @@ def pool(out: Path, policies: Path | None = None, runs: int | None = None,
                      what="pool point", job="pool evaluation", workers=os.cpu_count() or 1,
                      desc="pool points")
     rows = [row for point_rows, _ in values for row in point_rows]
-    runs_text = runs if runs is not None else ", ".join(
-        f"{EVAL_RUNS[p]} on {p}" for p in dict.fromkeys(p for p, _ in points))
     prov = (f"sacrifice reproduce (the size of the pool of PLs): (preset, r_int) in "
-            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, {runs_text} runs per "
+            f"{list(points)}{', fields ' + repr(fields) if fields else ''}, "
+            f"{runs_text((p for p, _ in points), runs)} runs per "
             f"policy or training seed, seed {EVAL_SEED}, steady state = last half; pl_mean, "
             f"pl_sd: the number of PLs over the steady swarm-steps; curve_over_sizes: the "
             f"fixed pool's productivity per N_PL (curve: eq. 2, or the simulated fixed "
