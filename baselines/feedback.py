@@ -124,26 +124,60 @@ def search(cfg: SwarmConfig, runs: int = 4, top: int = 12, confirm_runs: int = 3
     ``confirm_runs`` swarms with seed ``seed + 1``, and the best of those is returned. The
     seeds are the search's own, so an evaluation with another seed is an independent
     measurement of the chosen rule."""
-    from sacrifice_env.evaluate import evaluate
+    return search_all([cfg], [1.0], runs, top, confirm_runs, seed, chunk, metric,
+                      switch_rates, counts)
 
+
+def search_all(cfgs: list[SwarmConfig], scales: list[float], runs: int = 4, top: int = 12,
+               confirm_runs: int = 32, seed: int = 1000, chunk: int = 2048,
+               metric: str = "steady", switch_rates: tuple[float, ...] | None = None,
+               counts: tuple[float, ...] | None = None) -> SearchResult:
+    """One rule for several scenarios: :func:`search` with a set's score the worst over
+    ``cfgs`` of its mean ``metric`` divided by that scenario's ``scales`` entry (its
+    optimum, say, so that the rule with the highest floor of ratios wins). Thresholds are
+    counts in the window of the first config, turned into rates (1/s) that every config
+    then uses. With one config and a scale of 1 this is :func:`search`."""
     if metric not in METRICS:
         raise ValueError(f"metric={metric!r} unknown: must be one of {METRICS}")
+    cfgs, scales = list(cfgs), list(scales)
+    if not cfgs:
+        raise ValueError("cfgs=[] out of range: must hold at least one SwarmConfig")
+    if len(scales) != len(cfgs):
+        raise ValueError(f"scales has {len(scales)} entries: must have one per config "
+                         f"({len(cfgs)})")
+    for value in scales:
+        if not (isinstance(value, Real) and math.isfinite(value) and value > 0):
+            raise ValueError(f"scales entry {value!r} out of range: must be a finite float > 0")
     rates = SWITCH_RATES if switch_rates is None else switch_rates
     counts = COUNTS if counts is None else counts
-    window = cfg.window_steps * cfg.dt
+    window = cfgs[0].window_steps * cfgs[0].dt
     sets = [(r, d / window, p / window) for r, d, p in itertools.product(rates, counts, counts)]
     if not sets:
         raise ValueError("switch_rates and counts must not be empty")
+
+    def worst(sets, runs, seed, chunk):
+        per_cfg = [_means(cfg, sets, runs, seed, chunk, metric) for cfg in cfgs]
+        return [min(means[i] / scale for means, scale in zip(per_cfg, scales))
+                for i in range(len(sets))]
+
+    scores = worst(sets, runs, seed, chunk)
+    order = sorted(range(len(sets)), key=lambda i: -scores[i])[:top]
+    best = [sets[i] for i in order]
+    # the confirming runs of all the best sets are one batch
+    confirmed = worst(best, confirm_runs, seed + 1, len(best) * confirm_runs)
+    k = max(range(len(best)), key=lambda i: confirmed[i])
+    return SearchResult(FeedbackSwitching(*best[k]), confirmed[k], len(sets), metric)
+
+
+def _means(cfg: SwarmConfig, sets: list[tuple[float, float, float]], runs: int, seed: int,
+           chunk: int, metric: str) -> list[float]:
+    """Each set's mean ``metric`` over ``runs`` swarms, about ``chunk`` swarms a batch."""
+    from sacrifice_env.evaluate import evaluate
+
     per_set = max(1, chunk // runs)
-    scores = []
+    means = []
     for start in range(0, len(sets), per_set):
         part = sets[start:start + per_set]
         value = getattr(evaluate(_Grid(part, runs), cfg, len(part) * runs, seed=seed), metric)
-        scores += [float(v) for v in torch.as_tensor(value).view(len(part), runs).mean(dim=1)]
-    order = sorted(range(len(sets)), key=lambda i: -scores[i])[:top]
-    best = [sets[i] for i in order]
-    value = getattr(evaluate(_Grid(best, confirm_runs), cfg, len(best) * confirm_runs,
-                             seed=seed + 1), metric)
-    means = torch.as_tensor(value).view(len(best), confirm_runs).mean(dim=1)
-    k = int(means.argmax())
-    return SearchResult(FeedbackSwitching(*best[k]), float(means[k]), len(sets), metric)
+        means += [float(v) for v in torch.as_tensor(value).view(len(part), runs).mean(dim=1)]
+    return means

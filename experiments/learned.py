@@ -83,6 +83,12 @@ BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "f
 # one of BASELINE_ROWS, since it is individual switching with a handicap, but what the best
 # rule below the crossover gives on the learned policies' grid
 GRID_ROW = "individual_grid"
+# the feedback rule with one parameter set for every r_int of a preset, found by
+# baselines.feedback.search_all on the worst ratio to the optimum over the preset's points:
+# the hand-designed counterpart of the generalist (which, like it and the adaptive rule,
+# does not know r_int); not one of BASELINE_ROWS, which are tuned per point
+UNIVERSAL = "feedback_universal"
+ALL_POINTS = "all"  # its r_int in the search cache
 
 
 def recipe_decision_steps(preset: str, dt: float) -> int:
@@ -100,8 +106,10 @@ def _grid() -> dict[str, tuple[float, ...]]:
     return R_INT
 
 
-def _point(preset: str, r_int: float, policies: str, search_cache: str | None = None) -> list[dict]:
-    """Every strategy at one (preset, r_int), in a worker process."""
+def _point(preset: str, r_int: float, policies: str, search_cache: str | None = None,
+           universal: str | None = None) -> list[dict]:
+    """Every strategy at one (preset, r_int), in a worker process; the one-rule feedback
+    row too where ``universal`` gives its parameters (:func:`feedback_parameters`' text)."""
     import torch
 
     from baselines import AdaptiveSwitching, FixedModes, IndividualSwitching, OnGrid, OptimalFixed
@@ -125,6 +133,9 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
                  "best_fixed_sim": FixedModes(n_best), "feedback": found.policy}
     parameters = {"best_fixed_sim": f"n_pl={n_best}",
                   "feedback": feedback_parameters(found.policy)}
+    if universal is not None:
+        baselines[UNIVERSAL] = feedback_from(universal)
+        parameters[UNIVERSAL] = universal
     # individual switching on the learned policies' decision grid: a reference for them,
     # not a baseline of the tables' "best" (it is individual switching handicapped)
     steps = recipe_decision_steps(preset, cfg.dt)
@@ -191,15 +202,52 @@ def feedback_policy(cfg, cache: str | None, **options):
     from baselines.feedback import search
 
     key = _search_key(cfg)
-    if cache is not None and Path(cache).exists():
-        for row in read_csv(cache):
-            if (row["preset"], row["r_int"]) == key:
-                return search_result(feedback_from(row))
+    cached = _cached(cache, key)
+    if cached is not None:
+        return cached
     options = {**FEEDBACK_SEARCH.get(cfg.preset, FEEDBACK_SEARCH["meanfield"]), **options}
     found = search(cfg, seed=SEARCH_SEED, **options)
     if cache is not None:
         _add_to_cache(Path(cache), key, found)
     return found
+
+
+def universal_policy(preset: str, cache: str | None, **options):
+    """The one feedback rule for every r_int of ``preset``'s sweep
+    (:func:`baselines.feedback.search_all`): each candidate is scored by its worst ratio to
+    the analytic optimum over the sweep's points, with ``FEEDBACK_SEARCH[preset]``'s
+    arguments (updated with ``options``) at every point. Read from and added to ``cache``
+    as :func:`feedback_policy` does, under r_int ``ALL_POINTS``."""
+    from baselines.feedback import search_all
+
+    key = (preset, ALL_POINTS)
+    cached = _cached(cache, key)
+    if cached is not None:
+        return cached
+    cfgs = [make_config(preset, r_int=r) for r in _grid()[preset]]
+    optima = [float(analytic.analytic_optimum(c.N, c.r_L, c.r_int, c.tau_p).productivity)
+              for c in cfgs]
+    found = search_all(cfgs, optima, seed=SEARCH_SEED, **{**FEEDBACK_SEARCH[preset], **options})
+    if cache is not None:
+        _add_to_cache(Path(cache), key, found)
+    return found
+
+
+def _universal(preset: str, cache: str | None) -> str:
+    """:func:`universal_policy`'s parameters, in a worker process of one thread."""
+    import torch
+
+    torch.set_num_threads(1)
+    return feedback_parameters(universal_policy(preset, cache).policy)
+
+
+def _cached(cache: str | None, key: tuple[str, str]):
+    """The search result cached under ``key`` (preset, r_int text), or None."""
+    if cache is not None and Path(cache).exists():
+        for row in read_csv(cache):
+            if (row["preset"], row["r_int"]) == key:
+                return search_result(feedback_from(row))
+    return None
 
 
 def feedback_parameters(policy) -> str:
@@ -241,12 +289,19 @@ def _add_to_cache(path: Path, key, found) -> None:
                      "dr_below": repr(p.dr_below), "pl_below": repr(p.pl_below),
                      "search_score": f"{found.score:.5f}", "candidates": found.candidates,
                      "metric": found.metric})
-        rows.sort(key=lambda r: (r["preset"], float(r["r_int"]) if r["r_int"] else 0.0))
+        rows.sort(key=lambda r: (r["preset"], _r_order(r["r_int"])))
         prov = (f"baselines.feedback.search per (preset, r_int), seed {SEARCH_SEED} "
-                f"(its arguments per preset: {FEEDBACK_SEARCH}); read back by "
-                f"sacrifice reproduce, delete to search again; commit {commit()}")
+                f"(its arguments per preset: {FEEDBACK_SEARCH}); r_int {ALL_POINTS}: one rule "
+                "for the preset's whole sweep (baselines.feedback.search_all, scored by its "
+                "worst ratio to the optimum); read back by sacrifice reproduce, delete to "
+                f"search again; commit {commit()}")
         write_atomic(path, csv_text(rows, prov))
     path.with_suffix(".lock").unlink(missing_ok=True)
+
+
+def _r_order(text: str) -> float:
+    """A cache row's place among its preset's: no r_int first, the one-rule row last."""
+    return 0.0 if text == "" else math.inf if text == ALL_POINTS else float(text)
 
 
 SEARCH_RUNS = 16  # runs per N_PL in the search for the best fixed configuration
@@ -297,8 +352,14 @@ def learned(out: Path, policies: Path | None = None, ray: str | None = None,
     policies = Path(policies) if policies is not None else out / "policies"
     grid = _grid()
     cache = str((out / "feedback_search.csv").resolve())
-    points = [(p, r, str(policies.resolve()), cache) for p in PRESETS for r in grid[p]]
     start = time.perf_counter()
+    # the one-rule searches first (read from the cache where it holds them), a preset a process
+    universal = dict(zip(PRESETS, run_all(
+        _universal, [(p, cache) for p in PRESETS], what="one-rule search",
+        job="one-rule feedback search", ray=ray, workers=workers or os.cpu_count() or 1,
+        desc="one-rule feedback searches")))
+    points = [(p, r, str(policies.resolve()), cache, universal[p])
+              for p in PRESETS for r in grid[p]]
     results = run_all(_point, points, what="evaluation point", job="learned-policy evaluation",
                       ray=ray, workers=workers or os.cpu_count() or 1,
                       desc="learned-policy points")
