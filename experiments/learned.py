@@ -84,7 +84,7 @@ BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "f
 # rule below the crossover gives on the learned policies' grid
 GRID_ROW = "individual_grid"
 # the feedback rule with one parameter set for every r_int of a preset, found by
-# baselines.feedback.search_all on the worst ratio to the optimum over the preset's points:
+# baselines.feedback.search_all on the worst ratio to each point's reference (see reference):
 # the hand-designed counterpart of the generalist (which, like it and the adaptive rule,
 # does not know r_int); not one of BASELINE_ROWS, which are tuned per point
 UNIVERSAL = "feedback_universal"
@@ -215,9 +215,9 @@ def feedback_policy(cfg, cache: str | None, **options):
 def universal_policy(preset: str, cache: str | None, **options):
     """The one feedback rule for every r_int of ``preset``'s sweep
     (:func:`baselines.feedback.search_all`): each candidate is scored by its worst ratio to
-    the analytic optimum over the sweep's points, with ``FEEDBACK_SEARCH[preset]``'s
-    arguments (updated with ``options``) at every point. Read from and added to ``cache``
-    as :func:`feedback_policy` does, under r_int ``ALL_POINTS``."""
+    the points' references (:func:`reference`) over the sweep, with
+    ``FEEDBACK_SEARCH[preset]``'s arguments (updated with ``options``) at every point. Read
+    from and added to ``cache`` as :func:`feedback_policy` does, under r_int ``ALL_POINTS``."""
     from baselines.feedback import search_all
 
     key = (preset, ALL_POINTS)
@@ -225,12 +225,22 @@ def universal_policy(preset: str, cache: str | None, **options):
     if cached is not None:
         return cached
     cfgs = [make_config(preset, r_int=r) for r in _grid()[preset]]
-    optima = [float(analytic.analytic_optimum(c.N, c.r_L, c.r_int, c.tau_p).productivity)
-              for c in cfgs]
-    found = search_all(cfgs, optima, seed=SEARCH_SEED, **{**FEEDBACK_SEARCH[preset], **options})
+    found = search_all(cfgs, [reference(c) for c in cfgs], seed=SEARCH_SEED,
+                       **{**FEEDBACK_SEARCH[preset], **options})
     if cache is not None:
         _add_to_cache(Path(cache), key, found)
     return found
+
+
+def reference(cfg) -> float:
+    """What the one-rule search scores a point against: the larger of the analytic optimum
+    and the best fixed configuration simulated (:func:`fixed_by_simulation`, search seed).
+    On ``paper_abm`` simulated pools beat the mean-field optimum by up to 30% at r_int 10
+    and 30, so the optimum alone would leave those points out of a worst ratio; on
+    ``meanfield`` the simulated pool is at most 2.4% above the optimum (r_int = 1, its 16
+    runs per N_PL)."""
+    optimum = analytic.analytic_optimum(cfg.N, cfg.r_L, cfg.r_int, cfg.tau_p).productivity
+    return max(float(optimum), float(fixed_by_simulation(cfg).max()))
 
 
 def _universal(preset: str, cache: str | None) -> str:
@@ -293,8 +303,8 @@ def _add_to_cache(path: Path, key, found) -> None:
         prov = (f"baselines.feedback.search per (preset, r_int), seed {SEARCH_SEED} "
                 f"(its arguments per preset: {FEEDBACK_SEARCH}); r_int {ALL_POINTS}: one rule "
                 "for the preset's whole sweep (baselines.feedback.search_all, scored by its "
-                "worst ratio to the optimum); read back by sacrifice reproduce, delete to "
-                f"search again; commit {commit()}")
+                "worst ratio to experiments.learned.reference); read back by sacrifice "
+                f"reproduce, delete to search again; commit {commit()}")
         write_atomic(path, csv_text(rows, prov))
     path.with_suffix(".lock").unlink(missing_ok=True)
 
@@ -394,6 +404,7 @@ def plot(out: Path) -> None:
     curve = np.geomspace(1e-2, 1e2, 200)
     styles = {"adaptive": ("tab:green", "s"), "mappo": ("tab:red", "o"), "ippo": ("tab:purple", "^"),
               GENERALIST: ("tab:brown", "*"),
+              UNIVERSAL: ("tab:olive", "X"),
               "optimal_fixed": ("tab:blue", "D"), "individual": ("tab:orange", "v")}
     for ax, preset in zip(axes, PRESETS):
         if not (out / f"learned_{preset}.csv").exists():
@@ -416,7 +427,8 @@ def plot(out: Path) -> None:
             y = [float(row["sim_steady_mean"]) for _, row in pts]
             e = [float(row["sim_steady_ci95"]) for _, row in pts]
             label = {"mappo": "MAPPO (sim)", "ippo": "IPPO (sim)",
-                     GENERALIST: "MAPPO generalist (sim)"}.get(strategy, f"{strategy} (sim)")
+                     GENERALIST: "MAPPO generalist (sim)",
+                     UNIVERSAL: "feedback, one rule (sim)"}.get(strategy, f"{strategy} (sim)")
             ax.errorbar(x, y, yerr=e, fmt=marker, color=color, ms=6 if strategy in LEARNED else 4,
                         mfc="none" if strategy not in LEARNED else color, capsize=2, label=label)
         ax.set_xscale("log")
@@ -567,6 +579,53 @@ def _grid_section(table: dict) -> list[str]:
     return lines + [""]
 
 
+UNIVERSAL_NOTE = (
+    "One rule for every r_int: \"feedback, one rule\" is the feedback rule with a single "
+    "parameter set for all of the preset's points ({params}), found by "
+    "`baselines.feedback.search_all` on the same grid, runs and seeds as the per-point "
+    "search, each candidate scored by its worst ratio over the points to the larger of the "
+    "optimum and the best fixed configuration simulated. "
+    "Like the generalist and the adaptive rule it does not know r_int, so it is the "
+    "generalist's hand-designed reference; it is not one of the per-point baselines above.")
+
+
+BEST = "best"  # the best of BASELINE_ROWS at a point
+
+
+def _universal_section(table: dict) -> list[str]:
+    """Markdown: the rules that do not know r_int (adaptive, the one-rule feedback, the
+    generalist) as fractions of the optimum, beside the best per-point baseline."""
+    points = sorted(r for r, s in table if s == UNIVERSAL)
+    if not points:
+        return []
+    names = [("adaptive", "adaptive"), (UNIVERSAL, "feedback, one rule"),
+             (GENERALIST, "generalist"), (BEST, "best per-point baseline")]
+    lines = [UNIVERSAL_NOTE.format(params=table[(points[0], UNIVERSAL)]["parameters"]), "",
+             "| r_int | " + " | ".join(f"{label} / optimum" for _, label in names)
+             + " | generalist / one rule |", "|" + "---|" * (len(names) + 2)]
+    worst = {name: math.inf for name, _ in names}
+    for r in points:
+        opt = float(table[(r, UNIVERSAL)]["optimum"])
+        cells = [f"{r:g}"]
+        best = max((table[(r, b)] for b in BASELINE_ROWS if (r, b) in table),
+                   key=lambda row: float(row["sim_steady_mean"]))
+        for name, _ in names:
+            row = best if name == BEST else table.get((r, name))
+            if row is None:
+                cells.append("")
+                continue
+            value = float(row["sim_steady_mean"]) / opt
+            worst[name] = min(worst[name], value)
+            cells.append(f"{value:.3f}")
+        gen, one = table.get((r, GENERALIST)), table[(r, UNIVERSAL)]
+        cells.append("" if gen is None else
+                     f"{float(gen['sim_steady_mean']) / float(one['sim_steady_mean']):.3f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("| worst | " + " | ".join("" if math.isinf(worst[n]) else f"{worst[n]:.3f}"
+                                          for n, _ in names) + " | |")
+    return lines + [""]
+
+
 def readme_section(out: Path) -> list[str]:
     """Markdown: every strategy's steady state and the ratios learned / optimum and
     learned / adaptive (simulated) at every point."""
@@ -633,6 +692,7 @@ def readme_section(out: Path) -> list[str]:
                             if (r, "best_fixed_sim") in table)))
         lines.append("")
         lines += _grid_section(table)
+        lines += _universal_section(table)
     for preset in PRESETS:
         data = curves(out / "policies", preset)
         if not data:

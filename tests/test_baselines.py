@@ -538,3 +538,39 @@ def test_feedback_search_without_interactions_picks_fast_unconditional_switching
     assert whole.metric == "episode" and whole.policy.switch_rate == max(SWITCH_RATES)
     with pytest.raises(ValueError, match="metric='last' unknown"):
         search(cfg, metric="last")
+
+
+def test_feedback_search_all_scores_a_rule_by_its_worst_ratio_over_the_scenarios():
+    from baselines.feedback import search, search_all
+
+    alone = make_config("meanfield", N=4, T=100.0, r_int=0.0, r_L=0.5, tau_p=2.0)
+    meeting = make_config("meanfield", N=4, T=100.0, r_int=2.0, r_L=0.5, tau_p=2.0)
+    grid = dict(runs=2, switch_rates=(0.3, 4.0), counts=(0.0, 2, math.inf))
+    # one scenario twice, scaled by 1 and 2: the worst ratio is half the mean, so the same
+    # rule wins with half of search's score
+    one = search(alone, top=4, confirm_runs=8, **grid)
+    twice = search_all([alone, alone], [1.0, 2.0], top=4, confirm_runs=8, **grid)
+    assert repr(twice.policy) == repr(one.policy) and twice.score == one.score / 2
+    # with one rule confirmed, its score is the lower of its two confirmation means (seed
+    # 1001) over their scales, measured here on its own
+    found = search_all([alone, meeting], [0.5, 0.25], top=1, confirm_runs=8, **grid)
+    p = found.policy
+    ratios = [float(evaluate(FeedbackSwitching(p.switch_rate, p.dr_below, p.pl_below), cfg, 8,
+                             seed=1001).steady.mean()) / scale
+              for cfg, scale in ((alone, 0.5), (meeting, 0.25))]
+    assert found.score == pytest.approx(min(ratios), rel=1e-6)
+    assert found.candidates == 2 * 3 ** 2
+
+
+@pytest.mark.parametrize("cfgs, scales, message", [
+    ([], [], r"^cfgs=\[\] out of range"),
+    (["cfg"], [1.0, 2.0], "^scales has 2 entries: must have one per config"),
+    (["cfg"], [0.0], "^scales entry 0.0 out of range: must be a finite float > 0"),
+    (["cfg"], [math.nan], "^scales entry nan out of range"),
+])
+def test_feedback_search_all_refuses_bad_scenarios_before_simulating(cfgs, scales, message):
+    from baselines.feedback import search_all
+
+    cfg = make_config("meanfield", N=4, T=100.0)
+    with pytest.raises(ValueError, match=message):
+        search_all([cfg if c == "cfg" else c for c in cfgs], scales)

@@ -262,11 +262,20 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     monkeypatch.setattr(learned, "SEARCH_RUNS", 1)
     monkeypatch.setattr(feedback, "SWITCH_RATES", (1.0,))
     monkeypatch.setattr(feedback, "COUNTS", (0.0, float("inf")))
-    rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"))
+    from baselines.feedback import FeedbackSwitching
+
+    one_rule = "switch_rate=4 dr_below=0.06 pl_below=0.06"
+    rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"), universal=one_rule)
     by = {r["strategy"]: r for r in rows}
     # every baseline, MAPPO and the generalist; no IPPO trained
     assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
-                       "individual_grid", "mappo", "generalist"}
+                       "individual_grid", "feedback_universal", "mappo", "generalist"}
+    # the one-rule feedback row is that rule, simulated as the baselines are
+    cfg = make_config("meanfield", r_int=0.3)
+    alone = evaluate(FeedbackSwitching(4.0, 0.06, 0.06), cfg, 3, seed=learned.EVAL_SEED)
+    assert by["feedback_universal"]["parameters"] == one_rule
+    assert by["feedback_universal"]["sim_steady_mean"] == pytest.approx(
+        float(alone.steady.mean()), rel=1e-6)
     # individual switching on the recipe's grid, a decision every 2 s: eq. 6's cycle + 2 s
     assert by["individual_grid"]["parameters"] == "decision_every=2"
     assert by["individual_grid"]["analytic"] == pytest.approx(25 / 127)
@@ -288,6 +297,12 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert f"| {mappo['sim_to_optimum']:.3f} | {expected} |" in text
     assert "not trained" in text  # IPPO
     assert "| generalist / optimum |" in text
+    # the rules that do not know r_int, as fractions of the optimum, beside the best per-point
+    # baseline
+    ratios = [by[s]["sim_steady_mean"] / opt for s in ("adaptive", "feedback_universal", "generalist")]
+    best = max(by[s]["sim_steady_mean"] for s in learned.BASELINE_ROWS) / opt
+    assert "| 0.3 | " + " | ".join(f"{v:.3f}" for v in ratios + [best]) + " | " in text
+    assert f"all of the preset's points ({one_rule})" in text
     # the decision grid's table (the optimum at 0.3 is individual switching), MAPPO against it
     grid = by["individual_grid"]
     assert (f"| {mappo['sim_steady_mean'] / grid['sim_steady_mean']:.3f} |  |" in text)
@@ -434,7 +449,8 @@ def test_bad_evaluation_rates_are_usage_errors(argv, message, capsys):
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
-def test_the_feedback_cache_keeps_older_rows_and_keys_the_spatial_preset_without_r_int(tmp_path):
+def test_the_feedback_cache_keeps_older_rows_and_keys_spatial_and_one_rule_searches(tmp_path,
+                                                                                    monkeypatch):
     from baselines.feedback import FeedbackSwitching, SearchResult
     from experiments import learned
     from sacrifice_env.outputs import csv_text, read_csv, write_atomic
@@ -454,6 +470,16 @@ def test_the_feedback_cache_keeps_older_rows_and_keys_the_spatial_preset_without
     # read back without searching again
     policy = learned.feedback_policy(cfg, str(cache)).policy
     assert (policy.switch_rate, policy.dr_below, policy.pl_below) == (0.3, 0.05, 0.1)
+    # the one rule for a whole preset: r_int "all", after the preset's points, read back
+    # without the minutes of search_all
+    one = SearchResult(FeedbackSwitching(4.0, 0.06, 0.06), 0.81, 2527)
+    learned._add_to_cache(cache, ("meanfield", learned.ALL_POINTS), one)
+    learned._add_to_cache(cache, ("meanfield", "100"), found)
+    assert [(r["preset"], r["r_int"]) for r in read_csv(cache)] == [
+        ("cylinder10", ""), ("meanfield", "0.3"), ("meanfield", "100"), ("meanfield", "all")]
+    monkeypatch.setattr("baselines.feedback.search_all", lambda *a, **k: 1 / 0)
+    policy = learned.universal_policy("meanfield", str(cache)).policy
+    assert (policy.switch_rate, policy.dr_below, policy.pl_below) == (4.0, 0.06, 0.06)
 
 
 def test_per_swarm_advantage_standardisation_weighs_every_swarm_alike():
