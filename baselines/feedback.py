@@ -14,6 +14,9 @@ as feedback on how many PLs are around, with two thresholds:
 never lets a PL go (PLs accumulate). The three parameters are found per scenario by
 :func:`search` (a documented grid search on its own seeds), as ``OptimalFixed`` takes its
 N_PL from the scenario's r_int: it is a tuned reference, not a rule that adapts to r_int.
+:func:`search_all` finds one parameter set for several scenarios (every r_int of a sweep,
+say) by its worst ratio to their references: a rule that, like the paper's adaptive rule,
+does not know r_int.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ For each preset and r_int of the training sweep (``train.sweep``): the analytic 
 (and the family that attains it), eqs. 2, 6 and 7 for the optimal fixed configuration,
 individual switching and the adaptive rule, the same baselines simulated (and individual
 switching on the learned policies' decision grid, their reference where it is the
-optimum), and every trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS[preset]``
+optimum; the one-rule feedback, searched for all of a preset's points at once), and every
+trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS[preset]``
 runs of the full-length episode (steady state: the last half). Learned policies act by sampling, as in training.
 The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
 95% interval; the per-seed means are kept as well, so the spread between seeds shows.

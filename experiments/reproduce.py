@@ -436,8 +436,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `learning_curves.png` | every training log's periodic evaluations: evaluated "
         "steady state / analytic optimum against training frames, per r_int and seed |",
         "| `feedback_search.csv` | the feedback rule's parameters per sweep point, found by "
-        "`baselines.feedback.search` on its own seeds; `sacrifice reproduce` reads them back "
-        "(delete the file to search again) |",
+        "`baselines.feedback.search` on its own seeds, and one rule per preset for all of its "
+        "points (r_int `all`, `baselines.feedback.search_all`); `sacrifice reproduce` reads "
+        "them back (delete the file to search again) |",
         "| `hardware.csv`, `hardware_runs.csv`, `hardware_break.csv` | paper section 6 on the "
         "cylinder (`sacrifice hardware`): the formation and ten-walker experiments per strategy, "
         "every run's productivity, and the communication break's hysteresis over 10 recorded runs |",

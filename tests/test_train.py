@@ -262,6 +262,9 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     monkeypatch.setattr(learned, "SEARCH_RUNS", 1)
     monkeypatch.setattr(feedback, "SWITCH_RATES", (1.0,))
     monkeypatch.setattr(feedback, "COUNTS", (0.0, float("inf")))
+    # the searches (per point and the one rule) confirm on 4 runs, not the tables' 256
+    monkeypatch.setitem(learned.FEEDBACK_SEARCH, "meanfield",
+                        dict(runs=2, top=2, confirm_runs=4))
     from baselines.feedback import FeedbackSwitching
 
     one_rule = "switch_rate=4 dr_below=0.06 pl_below=0.06"
@@ -299,7 +302,8 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert "| generalist / optimum |" in text
     # the rules that do not know r_int, as fractions of the optimum, beside the best per-point
     # baseline
-    ratios = [by[s]["sim_steady_mean"] / opt for s in ("adaptive", "feedback_universal", "generalist")]
+    ratios = [by[s]["sim_steady_mean"] / opt
+              for s in ("adaptive", "feedback_universal", "generalist")]
     best = max(by[s]["sim_steady_mean"] for s in learned.BASELINE_ROWS) / opt
     assert "| 0.3 | " + " | ".join(f"{v:.3f}" for v in ratios + [best]) + " | " in text
     assert f"all of the preset's points ({one_rule})" in text
@@ -449,8 +453,8 @@ def test_bad_evaluation_rates_are_usage_errors(argv, message, capsys):
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
-def test_the_feedback_cache_keeps_older_rows_and_keys_spatial_and_one_rule_searches(tmp_path,
-                                                                                    monkeypatch):
+def test_the_feedback_cache_keeps_older_rows_and_keys_spatial_and_one_rule_searches(
+        tmp_path, monkeypatch):
     from baselines.feedback import FeedbackSwitching, SearchResult
     from experiments import learned
     from sacrifice_env.outputs import csv_text, read_csv, write_atomic
