@@ -149,7 +149,8 @@ def search_all(cfgs: list[SwarmConfig], scales: list[float], runs: int = 4, top:
         raise ValueError(f"scales has {len(scales)} entries: must have one per config "
                          f"({len(cfgs)})")
     for value in scales:
-        if not (isinstance(value, Real) and math.isfinite(value) and value > 0):
+        if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value)
+                                           and value > 0):
             raise ValueError(f"scales entry {value!r} out of range: must be a finite float > 0")
     rates = SWITCH_RATES if switch_rates is None else switch_rates
     counts = COUNTS if counts is None else counts

@@ -567,6 +567,7 @@ def test_feedback_search_all_scores_a_rule_by_its_worst_ratio_over_the_scenarios
     (["cfg"], [1.0, 2.0], "^scales has 2 entries: must have one per config"),
     (["cfg"], [0.0], "^scales entry 0.0 out of range: must be a finite float > 0"),
     (["cfg"], [math.nan], "^scales entry nan out of range"),
+    (["cfg"], [True], "^scales entry True out of range"),
 ])
 def test_feedback_search_all_refuses_bad_scenarios_before_simulating(cfgs, scales, message):
     from baselines.feedback import search_all
