@@ -159,10 +159,10 @@ def search_all(cfgs: list[SwarmConfig], scales: list[float], runs: int = 4, top:
     if not sets:
         raise ValueError("switch_rates and counts must not be empty")
 
-    def worst(sets, runs, seed, chunk):
-        per_cfg = [_means(cfg, sets, runs, seed, chunk, metric) for cfg in cfgs]
+    def worst(candidates, n, seed_, batch):
+        per_cfg = [_means(cfg, candidates, n, seed_, batch, metric) for cfg in cfgs]
         return [min(means[i] / scale for means, scale in zip(per_cfg, scales))
-                for i in range(len(sets))]
+                for i in range(len(candidates))]
 
     scores = worst(sets, runs, seed, chunk)
     order = sorted(range(len(sets)), key=lambda i: -scores[i])[:top]

@@ -60,14 +60,6 @@ FEEDBACK_NOTE = (
 # them, take the time. paper_abm's runs differ little (intervals of +-0.0002-0.002 with
 # 64), and each is 10,000 steps against meanfield's 4,000.
 EVAL_RUNS = {"meanfield": 512, "paper_abm": 64}
-
-
-def runs_text(presets, runs: int | None = None) -> str:
-    """A provenance's runs per policy: ``runs`` where a caller set it, else each of
-    ``presets``' ``EVAL_RUNS`` ("512 on meanfield, 64 on paper_abm")."""
-    if runs is not None:
-        return str(runs)
-    return ", ".join(f"{EVAL_RUNS[p]} on {p}" for p in dict.fromkeys(presets))
 EVAL_SEED = 7
 ALPHA = PAPER_ALPHA  # Fig. 4's alpha on meanfield; Fig. 5c's on paper_abm
 PRESETS = ("meanfield", "paper_abm")
@@ -90,6 +82,14 @@ GRID_ROW = "individual_grid"
 # does not know r_int); not one of BASELINE_ROWS, which are tuned per point
 UNIVERSAL = "feedback_universal"
 ALL_POINTS = "all"  # its r_int in the search cache
+
+
+def runs_text(presets, runs: int | None = None) -> str:
+    """A provenance's runs per policy: ``runs`` where a caller set it, else each of
+    ``presets``' ``EVAL_RUNS`` ("512 on meanfield, 64 on paper_abm")."""
+    if runs is not None:
+        return str(runs)
+    return ", ".join(f"{EVAL_RUNS[p]} on {p}" for p in dict.fromkeys(presets))
 
 
 def recipe_decision_steps(preset: str, dt: float) -> int:
