@@ -10,7 +10,9 @@
   rate only while its effective rate is below one threshold, a PL switches back only while
   its own is below another; its parameters come from :func:`baselines.feedback.search`;
 - :class:`OnGrid` (beyond the paper): any of them deciding only every k steps, as a
-  learned policy trained with an action repeat does.
+  learned policy trained with an action repeat does;
+- :class:`Mixture` (beyond the paper): a share of the robots on one rule, the rest on
+  another, to measure what a swarm split between regimes costs.
 
 Each acts on the batched observation of :meth:`sacrifice_env.Simulator.observe`, exactly what
 a learned policy sees (see :class:`Policy`), and on the PettingZoo env through
@@ -57,6 +59,7 @@ from .feedback import FeedbackSwitching
 from .fixed import FixedModes
 from .grid import OnGrid
 from .individual import IndividualSwitching
+from .mixture import Mixture
 from .optimal_fixed import OptimalFixed
 
 BASELINES: dict[str, type[Policy]] = {
@@ -74,6 +77,7 @@ __all__ = [
     "FeedbackSwitching",
     "FixedModes",
     "IndividualSwitching",
+    "Mixture",
     "OnGrid",
     "OptimalFixed",
     "Policy",

@@ -13,6 +13,9 @@
   steps that look closer at them: the sacrifice dilemma (``dilemma.csv``) and, not with
   ``--quick``, the pool of PLs (``pool.csv``), the swarm in lockstep (``lockstep.csv``)
   and the tables on other runs (``heldup.csv``).
+- Two regimes in one swarm (``mix.csv``, ``mix.png``; not with ``--quick``): individual
+  switchers mixed by hand into a pool near the crossover, what a rule that reads the regime
+  from its own rates pays there.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
@@ -464,6 +467,9 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "one of 2,000 s |",
         "| `heldup.csv` | every learned row of the tables evaluated again on runs of another "
         "seed, with the difference in standard errors: which learned numbers hold up |",
+        "| `mix.csv`, `mix.png` | `meanfield` near the crossover with a share of the robots "
+        "switching individually and the rest keeping a pool: what a swarm split between the "
+        "two regimes loses |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -514,6 +520,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         from .heldup import readme_section as heldup_section
 
         lines += [""] + heldup_section(out)
+    if (out / "mix.csv").exists():  # not made by --quick
+        from .mix import readme_section as mix_section
+
+        lines += [""] + mix_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -528,7 +538,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
 
 
 STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma", "pool",
-         "lockstep", "heldup", "benchmark", "sensitivity")
+         "lockstep", "heldup", "mix", "benchmark", "sensitivity")
 
 
 class StepsError(ValueError):
@@ -615,6 +625,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         heldup(out)
         done("held-up check", start)
+    if "mix" in steps and not quick:
+        from .mix import mix
+
+        start = time.perf_counter()
+        mix(out)
+        done("regime mix", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 

@@ -575,3 +575,63 @@ def test_feedback_search_all_refuses_bad_scenarios_before_simulating(cfgs, scale
     cfg = make_config("meanfield", N=4, T=100.0)
     with pytest.raises(ValueError, match=message):
         search_all([cfg if c == "cfg" else c for c in cfgs], scales)
+
+
+# --- two rules in one swarm -----------------------------------------------------------------
+class _Never(Policy):
+    def act(self, obs):
+        return torch.zeros(obs.shape[:2], dtype=torch.bool)
+
+
+def test_mixture_gives_each_robot_one_rule_for_the_whole_episode():
+    from baselines import Mixture
+
+    obs = hand_obs(ALL_STATES, B=500)
+    codes = torch.tensor(ALL_STATES).expand(500, -1)
+    can = (codes == LOST) | (codes == PL)  # the robots individual switching switches
+    cfg = make_config("meanfield", N=len(ALL_STATES))
+    policy = ready(Mixture(IndividualSwitching(), _Never(), 0.5), cfg, B=500, seed=3)
+    first = policy.act(obs)
+    assert not first[~can].any()
+    share = first[can].float().mean().item()
+    # 10,000 independent robots at 0.5: sd 0.005, so 0.02 is four of them
+    assert abs(share - 0.5) < 0.02
+    for _ in range(3):  # the same robots every step
+        assert torch.equal(policy.act(obs), first)
+    with pytest.raises(ValueError, match=r"obs is for \(2, 40\).*reset was for \(500, 40\)"):
+        policy.act(obs[:2])
+    policy.reset(cfg, 500, torch.Generator().manual_seed(4))
+    assert not torch.equal(policy.act(obs), first)  # a reset draws the split again
+    assert not ready(Mixture(IndividualSwitching(), _Never(), 0.0), cfg, B=500).act(obs).any()
+    everyone = ready(Mixture(IndividualSwitching(), _Never(), 1.0), cfg, B=500).act(obs)
+    assert torch.equal(everyone, IndividualSwitching().act(obs))
+
+
+def test_mixture_of_share_one_is_its_first_rule_on_the_core():
+    from baselines import Mixture
+
+    cfg = make_config("meanfield", r_int=1.0, T=200.0)
+    alone = evaluate(IndividualSwitching(), cfg, 16, seed=5)
+    mixed = evaluate(Mixture(IndividualSwitching(), FeedbackSwitching(1.0, 0.005, 0.015), 1.0),
+                     cfg, 16, seed=5)
+    assert np.array_equal(alone.steady, mixed.steady)
+
+
+@pytest.mark.parametrize("share", [-0.1, 1.5, math.nan, math.inf, True, "0.5", None])
+def test_mixture_refuses_a_share_outside_0_1(share):
+    from baselines import Mixture
+
+    with pytest.raises(ValueError, match=r"share=.* must be a float in \[0, 1\]"):
+        Mixture(IndividualSwitching(), _Never(), share)
+
+
+def test_mixture_refuses_what_is_not_a_rule_and_rules_that_set_the_start():
+    from baselines import Mixture
+
+    with pytest.raises(ValueError, match="second=.*must be a baselines.Policy"):
+        Mixture(IndividualSwitching(), "feedback", 0.5)
+    with pytest.raises(RuntimeError, match="before reset"):
+        Mixture(IndividualSwitching(), _Never(), 0.5).act(hand_obs(ALL_STATES))
+    mixed = Mixture(IndividualSwitching(), FixedModes(3), 0.5)
+    with pytest.raises(ValueError, match="sets the initial PLs"):
+        evaluate(mixed, make_config("meanfield", T=10.0), 2)

@@ -1,0 +1,61 @@
+"""Two regimes in one swarm: the regime-mix step's rows against independent evaluations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from baselines import FeedbackSwitching, IndividualSwitching
+from sacrifice_env import make_config
+from sacrifice_env.evaluate import evaluate
+
+FIELDS = {"T": 200.0}
+POOL = (1.0, 0.005, 0.015)  # a feedback rule that keeps a pool at r_int = 1
+
+
+def test_the_mix_step_ends_at_the_two_rules_and_prices_the_split(tmp_path):
+    from experiments import mix
+    from experiments.learned import EVAL_SEED
+
+    rows = mix.mix(tmp_path, runs=64, shares=(0.0, 0.5, 1.0), points=(1.0,), fields=FIELDS,
+                   pool=POOL)
+    assert [r["share_individual"] for r in rows] == [0.0, 0.5, 1.0]
+    cfg = make_config("meanfield", r_int=1.0, **FIELDS)
+    # share 1: every robot switches individually, whose rule draws nothing, so the run is
+    # individual switching's own, to the bit
+    alone = evaluate(IndividualSwitching(), cfg, 64, seed=EVAL_SEED).steady
+    assert rows[2]["steady_mean"] == pytest.approx(alone.mean(), rel=1e-12)
+    assert rows[2]["pl"] < 0.1  # individual switchers never stay PLs
+    # share 0: the feedback rule, on policy draws shifted by the split's: the same
+    # distribution, within four standard errors of the difference of two 64-run means
+    pool = evaluate(FeedbackSwitching(*POOL), cfg, 64, seed=EVAL_SEED).steady
+    se = math.hypot(np.std(pool, ddof=1), rows[0]["steady_std"]) / math.sqrt(64)
+    assert abs(rows[0]["steady_mean"] - pool.mean()) < 4 * se
+    # which has power: the two rules' means are further apart than that
+    assert abs(rows[0]["steady_mean"] - rows[2]["steady_mean"]) > 4 * se
+    # each row's ratio is to the analytic optimum, and the straight line joins the ends
+    for r in rows:
+        assert r["over_optimum"] == pytest.approx(r["steady_mean"] / r["optimum"])
+        assert r["pl"] + r["pl_dagger"] + r["lost_dr"] <= cfg.N + 1e-9
+    assert rows[1]["straight_line"] == pytest.approx(
+        (rows[0]["over_optimum"] + rows[2]["over_optimum"]) / 2)
+    assert (tmp_path / "mix.csv").exists() and (tmp_path / "mix.png").stat().st_size > 0
+    section = "\n".join(mix.readme_section(tmp_path))
+    assert "| 1 | 0.5 |" in section and f"{rows[1]['over_optimum']:.3f}" in section
+    assert "switch_rate=1 dr_below=0.005 pl_below=0.015" in (tmp_path / "mix.csv").read_text()
+
+
+def test_the_mix_step_needs_both_unmixed_swarms(tmp_path):
+    from experiments import mix
+
+    with pytest.raises(ValueError, match="must include 0 and 1"):
+        mix.mix(tmp_path, runs=2, shares=(0.0, 0.5), points=(1.0,), fields=FIELDS, pool=POOL)
+    assert not (tmp_path / "mix.csv").exists()
+
+
+def test_mix_is_a_reproduce_step():
+    from experiments.reproduce import STEPS
+
+    assert "mix" in STEPS
