@@ -15,6 +15,10 @@ nearest point whose optimum is a pool. Each share is simulated on the learned ta
 protocol (seed ``EVAL_SEED``, the steady state of the paper's start), and the CSV records
 the productivity as a fraction of the optimum beside the straight line between the two
 unmixed swarms, with the mean number of PLs, of robots in PL_dagger and of lost DRs.
+
+Where the meanfield generalist's policies are committed, each of its training seeds is
+simulated at the same points the same way (rows with policy ``generalist``, no share), so
+that its PLs and robots in PL_dagger can be set beside the mixed swarms'.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
-from .learned import EVAL_SEED, feedback_parameters
+from .learned import EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
 
 POINTS = (0.5, 0.7, 1.0)  # meanfield r_int of the training sweep around the crossover
 SHARES = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0)  # of the robots switching individually
@@ -61,16 +65,8 @@ def point(r_int: float, pool: tuple[float, float, float], runs: int,
     rows = []
     for share in shares:
         mixed = Mixture(IndividualSwitching(), FeedbackSwitching(*pool), share)
-        result = evaluate(mixed, cfg, runs, seed=EVAL_SEED)
-        steady = Summary.of(result.steady)
-        # AgentState order: DR not lost, DR lost, PL_dagger, PL
-        robots = result.steady_occupancy * cfg.N
-        rows.append({"r_int": r_int, "share_individual": share, "optimum": optimum.productivity,
-                     "optimum_strategy": optimum.strategy, "steady_mean": steady.mean,
-                     "steady_std": steady.std, "steady_ci95": steady.ci95,
-                     "over_optimum": steady.mean / optimum.productivity,
-                     "pl": float(robots[3]), "pl_dagger": float(robots[2]),
-                     "lost_dr": float(robots[1]), "runs": runs})
+        rows.append(_row(evaluate(mixed, cfg, runs, seed=EVAL_SEED), optimum,
+                         policy="mixture", share_individual=share))
     ends = {r["share_individual"]: r["over_optimum"] for r in rows}
     for r in rows:  # what the swarm would give if the two kinds of robot did not interact
         x = r["share_individual"]
@@ -78,11 +74,44 @@ def point(r_int: float, pool: tuple[float, float, float], runs: int,
     return rows
 
 
+def generalist_point(r_int: float, files: list[Path], runs: int,
+                     fields: dict | None = None) -> list[dict]:
+    """One row per generalist policy file (training seed) at ``r_int``."""
+    import torch
+
+    from train.policy import LearnedPolicy
+
+    torch.set_num_threads(1)
+    cfg = make_config("meanfield", r_int=r_int, **(fields or {}))
+    optimum = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+    return [_row(evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED), optimum,
+                 policy=GENERALIST, training_seed=f.stem.rsplit("_seed", 1)[1])
+            for f in files]
+
+
+def _row(result, optimum, **labels) -> dict:
+    steady = Summary.of(result.steady)
+    # AgentState order: DR not lost, DR lost, PL_dagger, PL
+    robots = result.steady_occupancy * result.config.N
+    row = {"policy": "", "share_individual": float("nan"), "training_seed": "",
+           "r_int": result.config.r_int, "optimum": optimum.productivity,
+           "optimum_strategy": optimum.strategy, "steady_mean": steady.mean,
+           "steady_std": steady.std, "steady_ci95": steady.ci95,
+           "over_optimum": steady.mean / optimum.productivity, "pl": float(robots[3]),
+           "pl_dagger": float(robots[2]), "lost_dr": float(robots[1]),
+           "runs": result.runs, "straight_line": float("nan")}
+    row.update(labels)
+    return row
+
+
 def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
         points: tuple[float, ...] = POINTS, fields: dict | None = None,
-        pool: tuple[float, float, float] | None = None) -> list[dict]:
-    """Every (r_int, share); write ``mix.csv`` and ``mix.png``. ``pool`` replaces the
-    cached feedback rule's parameters, ``fields`` the preset's config (tests)."""
+        pool: tuple[float, float, float] | None = None,
+        policies: Path | None = None) -> list[dict]:
+    """Every (r_int, share), and every generalist seed in ``policies`` (default
+    ``out / "policies"``) at every r_int; write ``mix.csv`` and ``mix.png``. ``pool``
+    replaces the cached feedback rule's parameters, ``fields`` the preset's config
+    (tests)."""
     from sacrifice_env.points import run_all
 
     shares = tuple(float(s) for s in shares)
@@ -93,9 +122,13 @@ def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
         rule = pool_rule(str(cache) if cache.exists() else None, fields)
         pool = (rule.switch_rate, rule.dr_below, rule.pl_below)
     start = time.perf_counter()
-    values = run_all(point, [(r, pool, runs, shares, fields) for r in points],
-                     what="mix point", job="regime mix", workers=os.cpu_count() or 1,
-                     desc="mix points")
+    files = sorted(Path(policies if policies is not None else out / "policies")
+                   .glob(GENERALIST_GLOB))
+    jobs = [(point, (r, pool, runs, shares, fields)) for r in points]
+    if files:
+        jobs += [(generalist_point, (r, files, runs, fields)) for r in points]
+    values = run_all(_job, jobs, what="mix point", job="regime mix",
+                     workers=os.cpu_count() or 1, desc="mix points")
     rows = [row for point_rows in values for row in point_rows]
     from baselines import FeedbackSwitching
 
@@ -105,16 +138,28 @@ def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
             f"of the robots switching individually (baselines.Mixture), the rest the feedback "
             f"rule of r_int {POOL_AT:g} ({text}), shares {list(shares)}, {runs} runs each, "
             f"seed {EVAL_SEED}, steady state = last half; pl, pl_dagger, lost_dr: mean robots "
-            f"in each; straight_line: the unmixed swarms' ratios interpolated; commit {commit()}")
+            f"in each; straight_line: the unmixed swarms' ratios interpolated; generalist rows: "
+            f"{len(files)} policies ({GENERALIST_GLOB}), one row a training seed; commit "
+            f"{commit()}")
     write_atomic(out / "mix.csv", csv_text(rows, prov))
     _figure(out, rows)
     print(f"sacrifice mix: {len(rows)} rows in {time.perf_counter() - start:.1f} s")
     return rows
 
 
+def _job(fn, args):
+    """One worker's job: ``fn(*args)`` (a mixture point or a generalist point)."""
+    return fn(*args)
+
+
+def _mixed(rows: list[dict]) -> list[dict]:
+    return [r for r in rows if r["policy"] == "mixture"]
+
+
 def _figure(out: Path, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
+    rows = _mixed(rows)
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     for i, r_int in enumerate(sorted({float(r["r_int"]) for r in rows})):
         here = sorted((r for r in rows if float(r["r_int"]) == r_int),
@@ -143,7 +188,8 @@ def _figure(out: Path, rows: list[dict]) -> None:
 
 def readme_section(out: Path) -> list[str]:
     """The regime-mix part of results/README.md."""
-    rows = read_csv(out / "mix.csv")
+    every = read_csv(out / "mix.csv")
+    rows, learned = _mixed(every), [r for r in every if r["policy"] == GENERALIST]
     runs = rows[0]["runs"]
     lines = [
         "## Two regimes in one swarm (`mix.csv`, `mix.png`)",
@@ -167,6 +213,22 @@ def readme_section(out: Path) -> list[str]:
             f"{float(r['over_optimum']):.3f} | {float(r['straight_line']):.3f} | "
             f"{float(r['pl']):.2f} | {float(r['pl_dagger']):.2f} | {float(r['lost_dr']):.2f} |")
     lines += ["", _summary(rows)]
+    if learned:
+        lines += [
+            "",
+            "The generalist (MAPPO trained over r_int in [0.01, 100]), each training seed "
+            "alone at the same points, the same runs and seed: where its PLs and robots in "
+            "PL_dagger sit against the mixed swarms'.",
+            "",
+            "| r_int | training seed | productivity | / optimum | PLs | PL_dagger | lost DRs |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in learned:
+            lines.append(
+                f"| {float(r['r_int']):g} | {r['training_seed']} | "
+                f"{float(r['steady_mean']):.4f} ± {float(r['steady_ci95']):.4f} | "
+                f"{float(r['over_optimum']):.3f} | {float(r['pl']):.2f} | "
+                f"{float(r['pl_dagger']):.2f} | {float(r['lost_dr']):.2f} |")
     return lines
 
 

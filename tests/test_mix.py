@@ -22,6 +22,7 @@ def test_the_mix_step_ends_at_the_two_rules_and_prices_the_split(tmp_path):
     rows = mix.mix(tmp_path, runs=64, shares=(0.0, 0.5, 1.0), points=(1.0,), fields=FIELDS,
                    pool=POOL)
     assert [r["share_individual"] for r in rows] == [0.0, 0.5, 1.0]
+    assert {r["policy"] for r in rows} == {"mixture"}  # no policies folder: no generalist
     cfg = make_config("meanfield", r_int=1.0, **FIELDS)
     # share 1: every robot switches individually, whose rule draws nothing, so the run is
     # individual switching's own, to the bit
@@ -45,6 +46,35 @@ def test_the_mix_step_ends_at_the_two_rules_and_prices_the_split(tmp_path):
     section = "\n".join(mix.readme_section(tmp_path))
     assert "| 1 | 0.5 |" in section and f"{rows[1]['over_optimum']:.3f}" in section
     assert "switch_rate=1 dr_below=0.005 pl_below=0.015" in (tmp_path / "mix.csv").read_text()
+
+
+def test_the_mix_step_sets_each_generalist_seed_beside_the_mixed_swarms(tmp_path):
+    from conftest import committed_policies
+
+    from experiments import mix
+    from experiments.learned import EVAL_SEED
+    from train.policy import LearnedPolicy
+
+    name = "mappo_meanfield_general_seed1.pt"
+    policies = committed_policies(tmp_path / "policies", name)
+    fields = {"T": 20.0}
+    rows = mix.mix(tmp_path, runs=3, shares=(0.0, 1.0), points=(0.5, 1.0), fields=fields,
+                   pool=POOL)
+    learned = [r for r in rows if r["policy"] == "generalist"]
+    assert [(r["r_int"], r["training_seed"]) for r in learned] == [(0.5, "1"), (1.0, "1")]
+    for r in learned:
+        cfg = make_config("meanfield", r_int=r["r_int"], **fields)
+        alone = evaluate(LearnedPolicy(policies / name), cfg, 3, seed=EVAL_SEED)
+        assert r["steady_mean"] == pytest.approx(alone.steady.mean(), rel=1e-12)
+        assert r["pl"] == pytest.approx(alone.steady_occupancy[3] * cfg.N, rel=1e-12)
+        assert math.isnan(r["share_individual"]) and math.isnan(r["straight_line"])
+    section = "\n".join(mix.readme_section(tmp_path))
+    first = learned[0]
+    assert "| r_int | training seed |" in section
+    assert (f"| 0.5 | 1 | {first['steady_mean']:.4f} ± {first['steady_ci95']:.4f} | "
+            f"{first['over_optimum']:.3f} | {first['pl']:.2f} |") in section
+    # with no share between the ends there is nothing to summarise
+    assert "below the straight line" not in section
 
 
 def test_the_mix_step_needs_both_unmixed_swarms(tmp_path):
