@@ -38,7 +38,7 @@ from .learned import EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
 
 POINTS = (0.5, 0.7, 1.0)  # meanfield r_int of the training sweep around the crossover
 SHARES = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0)  # of the robots switching individually
-RUNS = 256  # per (r_int, share): a 95% interval of about 0.002 on a mean of 0.2
+RUNS = 256  # per (r_int, share): a 95% interval of about 0.0025 on a mean of 0.2
 POOL_AT = 1.0  # the pool rule's r_int: its per-point feedback rule
 
 
@@ -112,15 +112,24 @@ def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
     ``out / "policies"``) at every r_int; write ``mix.csv`` and ``mix.png``. ``pool``
     replaces the cached feedback rule's parameters, ``fields`` the preset's config
     (tests)."""
+    from baselines import FeedbackSwitching, IndividualSwitching, Mixture
     from sacrifice_env.points import run_all
 
+    # every argument checked before anything is searched, simulated or written
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
+        raise ValueError(f"runs={runs!r} out of range: must be an int >= 1")
+    for share in shares:  # Mixture names the allowed range
+        Mixture(IndividualSwitching(), IndividualSwitching(), share)
     shares = tuple(float(s) for s in shares)
     if 0.0 not in shares or 1.0 not in shares:
         raise ValueError(f"shares={shares!r}: must include 0 and 1, the two unmixed swarms")
+    for r_int in points:
+        make_config("meanfield", r_int=r_int, **(fields or {}))
     if pool is None:
         cache = out / "feedback_search.csv"
         rule = pool_rule(str(cache) if cache.exists() else None, fields)
         pool = (rule.switch_rate, rule.dr_below, rule.pl_below)
+    text = feedback_parameters(FeedbackSwitching(*pool))
     start = time.perf_counter()
     files = sorted(Path(policies if policies is not None else out / "policies")
                    .glob(GENERALIST_GLOB))
@@ -130,9 +139,6 @@ def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
     values = run_all(_job, jobs, what="mix point", job="regime mix",
                      workers=os.cpu_count() or 1, desc="mix points")
     rows = [row for point_rows in values for row in point_rows]
-    from baselines import FeedbackSwitching
-
-    text = feedback_parameters(FeedbackSwitching(*pool))
     prov = (f"sacrifice reproduce (two regimes in one swarm): meanfield"
             f"{', fields ' + repr(fields) if fields else ''}, r_int in {list(points)}, a share "
             f"of the robots switching individually (baselines.Mixture), the rest the feedback "

@@ -77,11 +77,19 @@ def test_the_mix_step_sets_each_generalist_seed_beside_the_mixed_swarms(tmp_path
     assert "below the straight line" not in section
 
 
-def test_the_mix_step_needs_both_unmixed_swarms(tmp_path):
+@pytest.mark.parametrize("bad, message", [
+    (dict(shares=(0.0, 0.5)), "must include 0 and 1"),
+    (dict(shares=(0.0, 1.5, 1.0)), r"share=1.5 out of range: must be a float in \[0, 1\]"),
+    (dict(runs=0), r"runs=0 out of range: must be an int >= 1"),
+    (dict(points=(-1.0,)), "r_int"),
+    (dict(pool=(1.0, -0.1, 0.015)), r"dr_below=-0.1 out of range"),
+])
+def test_the_mix_step_refuses_bad_arguments_before_it_writes(tmp_path, bad, message):
     from experiments import mix
 
-    with pytest.raises(ValueError, match="must include 0 and 1"):
-        mix.mix(tmp_path, runs=2, shares=(0.0, 0.5), points=(1.0,), fields=FIELDS, pool=POOL)
+    arguments = dict(runs=2, shares=(0.0, 1.0), points=(1.0,), fields=FIELDS, pool=POOL) | bad
+    with pytest.raises(ValueError, match=message):
+        mix.mix(tmp_path, **arguments)
     assert not (tmp_path / "mix.csv").exists()
 
 
