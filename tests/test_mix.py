@@ -24,8 +24,9 @@ def test_the_mix_step_ends_at_the_two_rules_and_prices_the_split(tmp_path):
     assert [r["share_individual"] for r in rows] == [0.0, 0.5, 1.0]
     assert {r["policy"] for r in rows} == {"mixture"}  # no policies folder: no generalist
     cfg = make_config("meanfield", r_int=1.0, **FIELDS)
-    # share 1: every robot switches individually, whose rule draws nothing, so the run is
-    # individual switching's own, to the bit
+    # share 1: every robot switches individually, a rule that draws nothing; the feedback
+    # rule's draws come from the policy's generator and its actions are all discarded, so
+    # the environment's draws and the run are individual switching's own, to the bit
     alone = evaluate(IndividualSwitching(), cfg, 64, seed=EVAL_SEED).steady
     assert rows[2]["steady_mean"] == pytest.approx(alone.mean(), rel=1e-12)
     assert rows[2]["pl"] < 0.1  # individual switchers never stay PLs
