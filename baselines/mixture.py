@@ -19,6 +19,14 @@ from sacrifice_env import SwarmConfig
 from .base import Policy, own_generator
 
 
+def check_share(share) -> float:
+    """``share`` as a float, or ValueError unless it is a number (not a bool) in [0, 1]."""
+    ok = isinstance(share, Real) and not isinstance(share, bool) and math.isfinite(share)
+    if not ok or not 0.0 <= share <= 1.0:
+        raise ValueError(f"share={share!r} out of range: must be a float in [0, 1]")
+    return float(share)
+
+
 class Mixture(Policy):
     """``Mixture(first, second, share)``: at every reset each robot of each swarm is given,
     independently with probability ``share``, to ``first``, else to ``second``, for the whole
@@ -35,10 +43,7 @@ class Mixture(Policy):
         for label, policy in (("first", first), ("second", second)):
             if not isinstance(policy, Policy):
                 raise ValueError(f"{label}={policy!r}: must be a baselines.Policy")
-        ok = isinstance(share, Real) and not isinstance(share, bool) and math.isfinite(share)
-        if not ok or not 0.0 <= share <= 1.0:
-            raise ValueError(f"share={share!r} out of range: must be a float in [0, 1]")
-        self.first, self.second, self.share = first, second, float(share)
+        self.first, self.second, self.share = first, second, check_share(share)
         self.reads_observation = first.reads_observation or second.reads_observation
         self._first_robots: torch.Tensor | None = None
 

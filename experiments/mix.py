@@ -89,11 +89,12 @@ def generalist_point(r_int: float, files: list[Path], runs: int,
             for f in files]
 
 
-def _row(result, optimum, **labels) -> dict:
+def _row(result, optimum, policy: str, **labels) -> dict:
+    """A row of ``mix.csv`` from one evaluation; ``labels``: its share or training seed."""
     steady = Summary.of(result.steady)
     # AgentState order: DR not lost, DR lost, PL_dagger, PL
     robots = result.steady_occupancy * result.config.N
-    row = {"policy": "", "share_individual": float("nan"), "training_seed": "",
+    row = {"policy": policy, "share_individual": float("nan"), "training_seed": "",
            "r_int": result.config.r_int, "optimum": optimum.productivity,
            "optimum_strategy": optimum.strategy, "steady_mean": steady.mean,
            "steady_std": steady.std, "steady_ci95": steady.ci95,
@@ -112,15 +113,14 @@ def mix(out: Path, runs: int = RUNS, shares: tuple[float, ...] = SHARES,
     ``out / "policies"``) at every r_int; write ``mix.csv`` and ``mix.png``. ``pool``
     replaces the cached feedback rule's parameters, ``fields`` the preset's config
     (tests)."""
-    from baselines import FeedbackSwitching, IndividualSwitching, Mixture
+    from baselines import FeedbackSwitching
+    from baselines.mixture import check_share
     from sacrifice_env.points import run_all
 
     # every argument checked before anything is searched, simulated or written
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
         raise ValueError(f"runs={runs!r} out of range: must be an int >= 1")
-    for share in shares:  # Mixture names the allowed range
-        Mixture(IndividualSwitching(), IndividualSwitching(), share)
-    shares = tuple(float(s) for s in shares)
+    shares = tuple(check_share(s) for s in shares)
     if 0.0 not in shares or 1.0 not in shares:
         raise ValueError(f"shares={shares!r}: must include 0 and 1, the two unmixed swarms")
     for r_int in points:
