@@ -6,7 +6,7 @@ Swarm Localization for Inspection Productivity" (arXiv 2411.09493).
 
 from .config import PRESETS, SwarmConfig, make_config
 from .core import OBS_DIM, OBS_FIELDS, AgentState, Draws, Simulator, StepResult, SwarmState
-from .state import TYPE_FIELDS
+from .state import EXTRA_FIELDS, TYPE_FIELDS
 
 __version__ = "0.1.0"
 
@@ -21,6 +21,7 @@ __all__ = [
     "SwarmConfig",
     "SwarmState",
     "TYPE_FIELDS",
+    "EXTRA_FIELDS",
     "make_config",
 ]
 

@@ -149,6 +149,19 @@ class SwarmConfig:
     """Heterogeneous robots: robot i's PL_dagger lasts tau_p * tau_p_factor[i] (its mean,
     under exponential durations), N factors in [0.01, 100]. The interaction window (2 tau_p
     when ``tau_window`` is None) stays one for the swarm. None: every robot has tau_p."""
+    # --- observations beyond the paper's, appended after its columns (and TYPE_FIELDS)
+    observe_corrective: bool = False
+    """Add ``rate_corrective``: the robot's meetings, while it is a DR, with a PL, per
+    second over the same window as the other rates. The paper's effective rate also
+    counts a DR's meetings with PL_dagger robots, which correct no one, and a robot's
+    window keeps what it counted in its other modes; this count is only the meetings that
+    could have corrected it. False: the paper's columns only."""
+    tau_memory: float | None = None
+    """Add ``rate_all_memory``: the robot's rate of all interactions averaged with an
+    exponential memory of this time constant, seconds, weighted over the time since reset
+    (the average of the rate so far while t << tau_memory). A longer view of the
+    interaction rate than the window gives, without a longer window for the other rates.
+    None: no such column."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -208,6 +221,15 @@ class SwarmConfig:
             if self.tau_window < self.dt:
                 raise ValueError(
                     f"tau_window={self.tau_window!r} out of range: must be >= dt={self.dt!r}"
+                )
+        if not isinstance(self.observe_corrective, bool):
+            raise ValueError(f"observe_corrective={self.observe_corrective!r} out of range: "
+                             f"must be True or False")
+        if self.tau_memory is not None:
+            _check_real(self, "tau_memory", low=0.0, low_open=True)
+            if self.tau_memory < self.dt:
+                raise ValueError(
+                    f"tau_memory={self.tau_memory!r} out of range: must be >= dt={self.dt!r}"
                 )
         self._check_initial_pl()
         _check_choice(self, "reward", REWARDS)
@@ -383,10 +405,10 @@ class SwarmConfig:
     @property
     def obs_fields(self) -> tuple[str, ...]:
         """The columns of this config's observations: ``OBS_FIELDS``, then ``TYPE_FIELDS``
-        for heterogeneous robots."""
-        from .state import OBS_FIELDS, TYPE_FIELDS
-
-        return OBS_FIELDS + TYPE_FIELDS if self.heterogeneous else OBS_FIELDS
+        for heterogeneous robots, then ``rate_corrective`` and ``rate_all_memory`` where
+        ``observe_corrective`` and ``tau_memory`` ask for them."""
+        return observation_fields(self.heterogeneous, self.observe_corrective,
+                                  self.tau_memory is not None)
 
     @property
     def obs_dim(self) -> int:
@@ -720,6 +742,21 @@ def _check_int(cfg: SwarmConfig, name: str, low: int, high: int | None = None) -
     if not _is_int(v) or v < low or (high is not None and v > high):
         raise ValueError(f"{name}={v!r} out of range: must be {allowed}")
     object.__setattr__(cfg, name, int(v))
+
+
+def observation_fields(heterogeneous: bool = False, corrective: bool = False,
+                       memory: bool = False) -> tuple[str, ...]:
+    """The observation columns of a config with these options, in order (see
+    :attr:`SwarmConfig.obs_fields`); every option appends, so the paper's columns always
+    come first."""
+    from .state import EXTRA_FIELDS, OBS_FIELDS, TYPE_FIELDS
+
+    fields = OBS_FIELDS + (TYPE_FIELDS if heterogeneous else ())
+    if corrective:
+        fields += (EXTRA_FIELDS[0],)
+    if memory:
+        fields += (EXTRA_FIELDS[1],)
+    return fields
 
 
 def _check_real(

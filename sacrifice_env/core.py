@@ -14,7 +14,8 @@ One step, from t to t + dt, in this order (the order is part of the model):
    step 2: a PL corrects the DR it meets (only a lost one under basic collaboration),
    to zero error or, with ``fix_noise``, to a drawn residual. A
    PL_dagger corrects no one. Every event counts for both robots in the "all" window;
-   a DR meeting a PL or PL_dagger counts for both in the "effective" window.
+   a DR meeting a PL or PL_dagger counts for both in the "effective" window; with
+   ``observe_corrective``, a DR meeting a PL counts for the DR in a third window.
 4. PL_dagger robots whose time is up become PL (error zero).
 5. Robots fail (``failure_rate``, ``failures``): for good, from the end of this step.
 6. The productivity of the step is that of the state at t + dt; a failed robot has none.
@@ -35,6 +36,7 @@ from .config import SwarmConfig, steps_for
 from .models import INTERACTION_MODELS, LOSS_MODELS
 from .state import (
     DR,
+    EXTRA_FIELDS,
     OBS_DIM,
     OBS_FIELDS,
     PL,
@@ -44,6 +46,7 @@ from .state import (
     Draws,
     StepResult,
     SwarmState,
+    TYPE_FIELDS,
 )
 
 __all__ = ["OBS_DIM", "OBS_FIELDS", "AgentState", "Constants", "Draws", "Simulator",
@@ -67,7 +70,8 @@ def check_seed(seed, name: str = "seed") -> int | None:
     return seed
 
 
-_RATE_COLUMNS = (OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective"))
+# the columns that hold rates (1/s), of the paper's and beyond
+RATE_FIELDS = ("rate_all", "rate_effective") + EXTRA_FIELDS
 # Rows indexed by AgentState code: the lost flag and the one-hot mode of the observation.
 _CODE_FEATURES = torch.tensor(
     [[0, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=torch.float32
@@ -118,6 +122,11 @@ class Simulator:
         self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
+        # window rows: all, effective, and with observe_corrective a DR's meetings with a PL
+        self._C = 3 if cfg.observe_corrective else 2
+        # tau_memory: each step's all-interactions rate enters an exponential average
+        # with weight _mem_a; observed, it is divided by the weight the steps so far hold
+        self._mem_a = None if cfg.tau_memory is None else -math.expm1(-cfg.dt / cfg.tau_memory)
         self._n_steps = cfg.n_steps
         self._dt_over_T = 1.0 / cfg.n_steps
         self._team = cfg.reward == "team"
@@ -249,8 +258,10 @@ class Simulator:
             failed=torch.zeros((B, N), dtype=torch.bool, device=dev),
             pd_elapsed=zeros_f.clone(),
             pd_needed=zeros_f.clone(),
-            window=torch.zeros((B, W, 2, N), dtype=self._window_dtype, device=dev),
-            window_sum=torch.zeros((B, 2, N), dtype=torch.int32, device=dev),
+            window=torch.zeros((B, W, self._C, N), dtype=self._window_dtype, device=dev),
+            window_sum=torch.zeros((B, self._C, N), dtype=torch.int32, device=dev),
+            rate_memory=torch.zeros((B, N if self._mem_a is not None else 0),
+                                    dtype=torch.float32, device=dev),
             productive=torch.zeros((B, N), dtype=torch.int32, device=dev),
             r_int=r_int.to(dtype=torch.float64, device=dev),
             placement=placement,
@@ -426,7 +437,7 @@ class Simulator:
 
         # windows: this step's counts replace those of the step that leaves the window
         B = s.batch_size
-        flat = s.window.view(B * self._W, 2, self.cfg.N)
+        flat = s.window.view(B * self._W, self._C, self.cfg.N)
         base = self._slot_base.get(B)
         if base is None:
             base = self._slot_base[B] = torch.arange(0, B * self._W, self._W, device=self.device)
@@ -437,6 +448,11 @@ class Simulator:
         else:
             s.window_sum += counts
             flat.index_copy_(0, slot, counts.to(self._window_dtype))
+        if self._mem_a is not None:
+            # memory += a * (this step's rate - memory)
+            s.rate_memory.mul_(1.0 - self._mem_a)
+            if counts is not None:
+                s.rate_memory.add_(counts[:, 0], alpha=self._mem_a / self.cfg.dt)
         s.t += 1
         if draws.estimate is not None:  # what the robots' next observation measures
             s.estimate_noise.copy_(draws.estimate)
@@ -465,7 +481,8 @@ class Simulator:
         return StepResult(reward=reward, truncated=s.t >= self._n_steps, code=code)
 
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
-        """Apply the step's events; returns the (B, 2, N) counts (all, effective)."""
+        """Apply the step's events; returns the (B, C, N) counts (all, effective, and with
+        observe_corrective a DR's meetings with a PL)."""
         B, N = s.batch_size, self.cfg.N
         # only the events that happen, on flat (swarm * N + robot) indices: in a sweep over
         # r_int most padded slots of the slow swarms are empty
@@ -491,11 +508,15 @@ class Simulator:
         # effective: a DR with a PL or PL_dagger, i.e. exactly one of the two is a DR
         effective = (mode_end == DR) ^ (mode_partner == DR)
 
-        values = torch.stack([torch.ones_like(fix), effective, fix]).to(torch.int32)
-        counts = torch.zeros((3, B * N), dtype=torch.int32, device=self.device)
+        rows = [torch.ones_like(fix), effective]
+        if self._C == 3:  # a DR meeting a PL, whatever its lost flag
+            rows.append((mode_end == DR) & (mode_partner == PL))
+        rows.append(fix)
+        values = torch.stack(rows).to(torch.int32)
+        counts = torch.zeros((len(rows), B * N), dtype=torch.int32, device=self.device)
         counts.index_add_(1, ends, values)
-        counts = counts.view(3, B, N).transpose(0, 1)
-        corrected = counts[:, 2] > 0
+        counts = counts.view(len(rows), B, N).transpose(0, 1)
+        corrected = counts[:, -1] > 0
         if draws.fix is None:
             s.err.masked_fill_(corrected, 0.0)
         else:
@@ -503,7 +524,7 @@ class Simulator:
             s.err = torch.where(corrected, draws.fix, s.err)
             s.residual = torch.where(corrected, draws.fix, s.residual)
         s.age.masked_fill_(corrected, 0)
-        return counts[:, :2]
+        return counts[:, :-1]
 
     # --- the spatial model ---------------------------------------------------------------
     def positions(self, state: SwarmState) -> torch.Tensor:
@@ -542,7 +563,8 @@ class Simulator:
         return est.masked_fill_(state.mode == PL, 0.0)
 
     def rates(self, state: SwarmState) -> torch.Tensor:
-        """B x 2 x N windowed interaction rates (all, effective), 1/s: the count in the last
+        """B x C x N windowed interaction rates (all, effective, and with
+        ``observe_corrective`` a DR's meetings with a PL), 1/s: the count in the last
         window divided by the time the window covers so far, min(t, tau_window) (zero at
         t = 0)."""
         covered = torch.clamp(state.t, min=1, max=self._W).to(torch.float32).mul_(self.cfg.dt)
@@ -565,27 +587,47 @@ class Simulator:
             per_step = self._window_max
         return float(per_step) / self.cfg.dt
 
+    def memory_rate(self, state: SwarmState) -> torch.Tensor:
+        """B x N rate of all interactions under the exponential memory of ``tau_memory``,
+        1/s: sum over past steps k of a (1 - a)^(t - k) count_k / dt, a = 1 - exp(-dt /
+        tau_memory), divided by the weight those t steps hold, 1 - (1 - a)^t, so that it
+        is a weighted average of the rates so far (zero at t = 0)."""
+        if self._mem_a is None:
+            raise ValueError("memory_rate() needs a config with tau_memory")
+        steps = state.t.to(torch.float64)
+        weight = -torch.expm1(steps * math.log1p(-self._mem_a))
+        weight = torch.where(steps > 0, weight, torch.ones_like(weight))
+        return state.rate_memory / weight.to(torch.float32).view(-1, 1)
+
     def observation_high(self) -> torch.Tensor:
         """(obs_dim,) float32 upper bounds of the observation, on the CPU (every lower bound
-        is 0): 1, but :attr:`rate_high` for the two rates, one float32 step above it since
-        the core's float32 division may round up, and the largest factor of the swarm for
-        the columns of ``TYPE_FIELDS``."""
-        high = torch.ones(self.cfg.obs_dim, dtype=torch.float32)
+        is 0): 1, but :attr:`rate_high` for the rates (the memory's is a weighted average
+        of rates, so no higher), a few float32 steps above it since the core's float32
+        arithmetic may round up, and the largest factor of the swarm for the columns of
+        ``TYPE_FIELDS``."""
+        fields = self.cfg.obs_fields
+        high = torch.ones(len(fields), dtype=torch.float32)
         rate = torch.tensor(self.rate_high, dtype=torch.float32)
-        high[list(_RATE_COLUMNS)] = torch.nextafter(rate, torch.tensor(torch.inf))
+        rate = torch.nextafter(rate, torch.tensor(torch.inf))
+        rates = [fields.index(n) for n in RATE_FIELDS if n in fields]
+        high[rates] = rate
+        if "rate_all_memory" in fields:  # float32 sums and a division: leave a margin
+            high[fields.index("rate_all_memory")] = rate * (1 + 1e-4)
         if self._types is not None:
-            high[OBS_DIM:] = self._types.max(dim=0).values.cpu()
+            high[OBS_DIM:OBS_DIM + len(TYPE_FIELDS)] = self._types.max(dim=0).values.cpu()
         return high
 
     def observe(self, state: SwarmState, code: torch.Tensor | None = None) -> torch.Tensor:
         """B x N x obs_dim float32 observations, in the order of the config's
-        ``obs_fields`` (:data:`OBS_FIELDS`, then ``TYPE_FIELDS`` for heterogeneous robots).
+        ``obs_fields`` (:data:`OBS_FIELDS`, then ``TYPE_FIELDS`` for heterogeneous robots,
+        then the ``EXTRA_FIELDS`` the config asks for).
 
         ``code`` is :meth:`agent_state`, when the caller has it already."""
         if code is None:
             code = self.agent_state(state)
         B, N = code.shape
         progress = (state.pd_elapsed * self._progress_per_step).clamp_(max=1.0)
+        rates = self.rates(state)
         time_frac = (state.t.to(torch.float32) / self._n_steps).view(B, 1, 1).expand(B, N, 1)
         features = self._code_features.index_select(0, code.view(-1)).view(B, N, 4)
         if self._estimated:
@@ -599,11 +641,15 @@ class Simulator:
             gamma.unsqueeze(2),
             features,
             progress.unsqueeze(2),
-            self.rates(state).transpose(1, 2),
+            rates[:, :2].transpose(1, 2),
             time_frac,
         )
         if self._types is not None:
             parts += (self._types.expand(B, N, 2),)
+        if self._C == 3:
+            parts += (rates[:, 2:].transpose(1, 2),)
+        if self._mem_a is not None:
+            parts += (self.memory_rate(state).unsqueeze(2),)
         return torch.cat(parts, dim=2)
 
     def action_mask(self, state: SwarmState) -> torch.Tensor:

@@ -1,9 +1,10 @@
 """How much memory a batch of swarms takes, estimated before it is allocated.
 
-The interaction windows dominate: a ring of ``window_steps`` per-step counts (all and
-effective) for every robot of every swarm. A config whose single swarm would need more
-than :data:`MAX_SWARM_BYTES` is refused when it is built; a batch that would not fit in
-the memory available is refused when a simulator starts it. Both messages give the
+The interaction windows dominate: a ring of ``window_steps`` per-step counts (all,
+effective, and with ``observe_corrective`` a DR's meetings with a PL) for every robot of
+every swarm. A config whose single swarm would need more than :data:`MAX_SWARM_BYTES` is
+refused when it is built; a batch that would not fit in the memory available is refused
+when a simulator starts it. Both messages give the
 estimate and the fields to change.
 """
 
@@ -24,7 +25,8 @@ def batch_bytes(cfg, B: int) -> int:
     """A generous estimate of one batch's memory: the interaction windows (two counts of
     at most two bytes per robot and step of the window) and about 200 bytes per robot for
     the state, the observations and one step's temporaries."""
-    window = B * cfg.window_steps * 2 * cfg.N * 2
+    rows = 3 if cfg.observe_corrective else 2
+    window = B * cfg.window_steps * rows * cfg.N * 2
     per_robot = B * cfg.N * 200
     return window + per_robot
 

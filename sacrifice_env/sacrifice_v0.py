@@ -47,6 +47,13 @@ index  name                  range       meaning
 Heterogeneous robots (``r_L_factor`` or ``tau_p_factor``, beyond the paper) add two
 columns, ``TYPE_FIELDS``: 9 ``r_L_factor`` and 10 ``tau_p_factor``, the robot's own factors
 (1 where the config gives none), bounded by the swarm's largest; the space is then (11,).
+Two options beyond the paper each append a column after those (``EXTRA_FIELDS``):
+``observe_corrective=True`` adds ``rate_corrective``, the robot's meetings with a PL while
+it is a DR, per second over tau_window (the effective rate also counts PL_dagger robots,
+which correct no one, and keeps what the robot counted in its other modes), and
+``tau_memory=S`` adds ``rate_all_memory``, its rate of all interactions under an
+exponential memory of S seconds (a weighted average of the rates since reset). Both are
+bounded by R.
 
 The windowed rates divide the count by the time the window covers so far,
 min(t, tau_window); both are 0 at t = 0. Their bound R is finite and comes from the config

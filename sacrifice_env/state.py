@@ -40,6 +40,10 @@ OBS_DIM = len(OBS_FIELDS)
 TYPE_FIELDS = ("r_L_factor", "tau_p_factor")
 """Columns a heterogeneous config (``SwarmConfig.r_L_factor`` or ``tau_p_factor``) adds
 after ``OBS_FIELDS``: the robot's own factors."""
+EXTRA_FIELDS = ("rate_corrective", "rate_all_memory")
+"""Columns beyond the paper's, after the others, each where its config option asks for it
+(``SwarmConfig.observe_corrective``, ``tau_memory``): a DR's windowed rate of meetings
+with a PL, and the rate of all interactions under an exponential memory, both 1/s."""
 
 
 @dataclass
@@ -69,8 +73,12 @@ class SwarmState:
     failed: torch.Tensor  # (B, N) bool robots that failed for good (cfg.failure_rate, failures)
     pd_elapsed: torch.Tensor  # (B, N) steps spent in the current PL_dagger (0 outside)
     pd_needed: torch.Tensor  # (B, N) steps the current PL_dagger lasts
-    window: torch.Tensor  # (B, W, 2, N) int8/int16 ring of per-step counts (all, effective)
-    window_sum: torch.Tensor  # (B, 2, N) int32 counts within the window (all, effective)
+    # (all, effective, and with observe_corrective a DR's meetings with a PL)
+    window: torch.Tensor  # (B, W, C, N) int8/int16 ring of per-step counts, C = 2 or 3
+    window_sum: torch.Tensor  # (B, C, N) int32 counts within the window
+    # tau_memory only ((B, 0) otherwise): the exponential average of the robot's all-
+    # interactions rate, 1/s, before the weighting by the time since reset
+    rate_memory: torch.Tensor  # (B, N) float32
     productive: torch.Tensor  # (B, N) int32 steps spent DR_NotLost so far
     # each swarm's swarm-wide interaction rate, 1/s: the config's r_int, the simulator's
     # per-swarm rates, or a draw from cfg.r_int_range at every reset (well-mixed only);

@@ -3,7 +3,8 @@
 Keys, as TorchRL's multi-agent envs (VmasEnv) lay them out:
 
 - ``("agents", "observation")`` (B, N, D) float32, the order of the config's ``obs_fields``
-  (``OBS_FIELDS``, D = OBS_DIM, then ``TYPE_FIELDS`` for heterogeneous robots);
+  (``OBS_FIELDS``, D = OBS_DIM, then ``TYPE_FIELDS`` for heterogeneous robots and the
+  ``EXTRA_FIELDS`` of ``observe_corrective`` and ``tau_memory``);
 - ``("agents", "action_mask")`` (B, N, 2) bool, switch forbidden in PL_dagger;
 - ``"state"`` (B, N * D + 4) float32, the global state for centralized critics;
 - ``("agents", "action")`` (B, N) int64, 0 keep, 1 switch (Categorical(2));

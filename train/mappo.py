@@ -111,7 +111,8 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     if cfg.obs_fields != train_cfg.obs_fields:
         parser.error("--train-set: the training config's observations "
                      f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "
-                     f"({len(cfg.obs_fields)}): give r_L_factor / tau_p_factor to both or neither")
+                     f"({len(cfg.obs_fields)}): give r_L_factor / tau_p_factor, "
+                     "observe_corrective and tau_memory to both or neither (--set)")
     if args.mappo and args.critic_input != "agent" and "individual" in (cfg.reward,
                                                                          train_cfg.reward):
         parser.error(f"--critic-input {args.critic_input} gives every robot one value, but "

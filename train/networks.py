@@ -10,10 +10,18 @@ from torch import nn
 from torchrl.modules import MLP, MaskedCategorical, MultiAgentMLP, ProbabilisticActor
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS
+from sacrifice_env.core import RATE_FIELDS
 
 from .args import Args
 
-RATE_COLUMNS = [OBS_FIELDS.index("rate_all"), OBS_FIELDS.index("rate_effective")]
+
+def rate_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
+    """The columns that hold interaction rates (1/s): the paper's two, and the
+    ``EXTRA_FIELDS`` a config adds."""
+    return [i for i, name in enumerate(obs_fields) if name in RATE_FIELDS]
+
+
+RATE_COLUMNS = rate_columns()
 
 
 def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
@@ -53,18 +61,20 @@ class AgentStateCritic(nn.Module):
 
 
 class ObsScale(nn.Module):
-    """log1p on the windowed rates, which span orders of magnitude (the rest is in [0, 1]),
-    each first multiplied by ``rate_scale`` (seconds), then the columns in ``keep`` (all of
-    them by default)."""
+    """log1p on the rates (the columns ``rates``, the paper's two by default), which span
+    orders of magnitude (the rest is in [0, 1]), each first multiplied by ``rate_scale``
+    (seconds), then the columns in ``keep`` (all of them by default)."""
 
-    def __init__(self, keep: list[int] | None = None, rate_scale: float = 1.0) -> None:
+    def __init__(self, keep: list[int] | None = None, rate_scale: float = 1.0,
+                 rates: list[int] | None = None) -> None:
         super().__init__()
         self.keep = keep
         self.rate_scale = rate_scale
+        self.rates = RATE_COLUMNS if rates is None else rates
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = obs.clone()
-        out[..., RATE_COLUMNS] = torch.log1p(obs[..., RATE_COLUMNS] * self.rate_scale)
+        out[..., self.rates] = torch.log1p(obs[..., self.rates] * self.rate_scale)
         return out if self.keep is None else out[..., self.keep]
 
 
@@ -80,6 +90,7 @@ def build_modules(N: int, args: Args, window: float = 1.0,
     columns (``SwarmConfig.obs_fields``)."""
     scale = rate_scale(args, window)
     columns, obs_dim = actor_columns(obs_fields), len(obs_fields)
+    rates = rate_columns(obs_fields)
     torch.manual_seed(args.seed)
     policy_mlp = MultiAgentMLP(
         n_agent_inputs=len(columns), n_agent_outputs=2, n_agents=N, centralised=False,
@@ -90,7 +101,7 @@ def build_modules(N: int, args: Args, window: float = 1.0,
         last = [k for k in policy_mlp.params.keys(True, True) if k[-1] == "bias"][-1]
         logit = math.log(args.switch_prior / (1.0 - args.switch_prior))
         policy_mlp.params[last].copy_(torch.tensor([0.0, logit]))
-    actor_net = nn.Sequential(ObsScale(columns, scale), policy_mlp)
+    actor_net = nn.Sequential(ObsScale(columns, scale, rates), policy_mlp)
     if args.action_mask:
         dist_keys = {"logits": ("agents", "logits"), "mask": ("agents", "action_mask")}
         dist_class = MaskedCategorical
@@ -113,7 +124,7 @@ def build_modules(N: int, args: Args, window: float = 1.0,
         value_net = MultiAgentMLP(
             n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=N, centralised=args.mappo,
             share_params=True, depth=2, num_cells=args.hidden, activation_class=nn.Tanh)
-    critic_net = nn.Sequential(ObsScale(rate_scale=scale), value_net)
+    critic_net = nn.Sequential(ObsScale(rate_scale=scale, rates=rates), value_net)
     critic = TensorDictModule(critic_net, in_keys=[("agents", "observation")],
                               out_keys=[("agents", "state_value")])
     return actor, critic

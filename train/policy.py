@@ -8,7 +8,8 @@ import torch
 
 from baselines import Policy
 from baselines.grid import DecisionGrid
-from sacrifice_env import OBS_FIELDS, TYPE_FIELDS, SwarmConfig
+from sacrifice_env import OBS_FIELDS, SwarmConfig
+from sacrifice_env.config import observation_fields
 
 from . import files
 from .args import decision_steps, saved_args
@@ -86,7 +87,10 @@ class LearnedPolicy(ActorPolicy):
             window = self.config["tau_window"] or 2.0 * self.config["tau_p"]
             heterogeneous = any(self.config.get(k) is not None
                                 for k in ("r_L_factor", "tau_p_factor"))
-            obs_fields = OBS_FIELDS + TYPE_FIELDS if heterogeneous else OBS_FIELDS
+            # configs saved before the options beyond the paper's columns had none of them
+            obs_fields = observation_fields(heterogeneous,
+                                            bool(self.config.get("observe_corrective", False)),
+                                            self.config.get("tau_memory") is not None)
             actor, _ = build_modules(N, self.args, window, obs_fields)
             files.load_into(actor, saved["actor"], path, "the actor")
         except (KeyError, TypeError, ValueError, RuntimeError) as err:

@@ -1,0 +1,207 @@
+"""The observation columns beyond the paper's: ``observe_corrective`` (a DR's windowed
+meetings with a PL) and ``tau_memory`` (the rate of all interactions under an exponential
+memory). Exact counts from hand-built steps, the memory's closed form, their bounds, the
+standard API checks, and the learned actor's scaling of them."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+import torch
+from pettingzoo.test import parallel_api_test
+from torchrl.envs.utils import check_env_specs
+
+from conftest import hand_draws, no_switch, set_robot, switch_of
+from sacrifice_env import EXTRA_FIELDS, OBS_DIM, OBS_FIELDS, TYPE_FIELDS, Simulator, make_config
+from sacrifice_env.config import observation_fields
+from sacrifice_env.sacrifice_v0 import parallel_env
+from sacrifice_env.torchrl_env import SacrificeEnv
+
+BASE = dict(N=6, dt=1.0, T=100.0, loss="poisson", r_L=0.1, interactions="poisson", r_int=1.0,
+            collaboration="basic", tau_p=5.0, pl_dagger="deterministic")
+
+
+def make_sim(**overrides) -> Simulator:
+    return Simulator(make_config(None, **{**BASE, **overrides}))
+
+
+def column(sim, state, name: str) -> list[float]:
+    return sim.observe(state)[0, :, sim.cfg.obs_fields.index(name)].tolist()
+
+
+def counts(sim, state, name: str) -> list[int]:
+    """A windowed rate of swarm 0 read back as the count (the window covers t * dt here)."""
+    covered = min(int(state.t[0]), sim.cfg.window_steps) * sim.cfg.dt
+    return [round(r * covered) for r in column(sim, state, name)]
+
+
+# --- the columns and their order ------------------------------------------------------------
+def test_each_option_appends_its_column_after_the_others():
+    assert make_config(None, **BASE).obs_fields == OBS_FIELDS
+    assert make_config(None, **BASE, observe_corrective=True).obs_fields == OBS_FIELDS + (
+        "rate_corrective",)
+    assert make_config(None, **BASE, tau_memory=10.0).obs_fields == OBS_FIELDS + (
+        "rate_all_memory",)
+    both = make_config(None, **BASE, observe_corrective=True, tau_memory=10.0,
+                       r_L_factor=(1.0, 2.0, 1.0, 1.0, 1.0, 1.0))
+    assert both.obs_fields == OBS_FIELDS + TYPE_FIELDS + EXTRA_FIELDS
+    assert both.obs_dim == OBS_DIM + 4
+    assert observation_fields() == OBS_FIELDS  # what a policy saved before the options reads
+
+
+@pytest.mark.parametrize("value", [1, 0, "True", None, 1.0])
+def test_observe_corrective_takes_only_a_bool(value):
+    with pytest.raises(ValueError, match=r"observe_corrective=.* out of range: must be True or False"):
+        make_config(None, **BASE, observe_corrective=value)
+
+
+@pytest.mark.parametrize("value, allowed", [
+    (0.0, r"\(0, inf\)"), (-5.0, r"\(0, inf\)"), (math.nan, r"\(0, inf\)"),
+    (math.inf, r"\(0, inf\)"), ("10", r"\(0, inf\)"), (0.5, r">= dt=1.0"),
+])
+def test_tau_memory_is_refused_outside_its_range(value, allowed):
+    with pytest.raises(ValueError, match=rf"tau_memory=.* out of range: must be .*{allowed}"):
+        make_config(None, **BASE, tau_memory=value)
+
+
+# --- rate_corrective -------------------------------------------------------------------------
+def test_corrective_counts_only_a_dr_meeting_a_pl_for_the_dr():
+    sim = make_sim(observe_corrective=True, tau_window=20.0)
+    plain = make_sim(tau_window=20.0)
+    states = [s.init(1) for s in (sim, plain)]
+    for s, state in zip((sim, plain), states):
+        set_robot(s, state, 1, "DR", lost=True)
+        set_robot(s, state, 2, "PL")
+        set_robot(s, state, 3, "PL_dagger", pd_needed=50)
+        set_robot(s, state, 4, "PL")
+        set_robot(s, state, 5, "PL_dagger", pd_needed=50)
+    # the robot the pair counts for: a DR (lost or not) meeting a PL, and nobody else
+    pairs = {(0, 1): None, (0, 2): 0, (3, 1): None, (2, 3): None, (2, 4): None,
+             (3, 5): None, (5, 0): None, (4, 1): 1, (1, 2): 1}
+    for pair, counted in pairs.items():
+        before = counts(sim, states[0], "rate_corrective")
+        for s, state in zip((sim, plain), states):
+            s.apply(state, no_switch(s), hand_draws(s, [pair]))
+        after = counts(sim, states[0], "rate_corrective")
+        assert [a - b for a, b in zip(after, before)] == [int(i == counted) for i in range(6)], pair
+        # the paper's columns and the dynamics are those of the config without the option
+        assert torch.equal(sim.observe(states[0])[..., :OBS_DIM], plain.observe(states[1]))
+        assert torch.equal(states[0].err, states[1].err)
+
+
+def test_corrective_window_keeps_nothing_from_a_robots_other_modes():
+    sim = make_sim(observe_corrective=True, tau_window=20.0)
+    state = sim.init(1)
+    set_robot(sim, state, 0, "PL")
+    set_robot(sim, state, 1, "PL_dagger", pd_needed=50)
+    for pair in [(0, 2), (0, 3), (1, 4), (1, 5)]:  # a PL and a PL_dagger meet DRs
+        sim.apply(state, no_switch(sim), hand_draws(sim, [pair]))
+    sim.apply(state, switch_of(sim, [0]), hand_draws(sim, []))  # the PL becomes a DR
+    # robot 0 counted two effective meetings as a PL and keeps them as a DR; none of them
+    # could have corrected it, so it counts no corrective one
+    assert counts(sim, state, "rate_effective")[:2] == [2, 2]
+    assert counts(sim, state, "rate_corrective")[:2] == [0, 0]
+    assert counts(sim, state, "rate_corrective")[2:] == [1, 1, 0, 0]  # DRs meeting the PL
+
+
+def test_corrective_never_exceeds_effective_and_both_stay_in_the_box():
+    cfg = make_config("meanfield", r_int=3.0, T=400.0, observe_corrective=True, tau_memory=50.0)
+    sim = Simulator(cfg)
+    g = torch.Generator().manual_seed(3)
+    state = sim.init(16, g)
+    high = sim.observation_high()
+    eff, corr = cfg.obs_fields.index("rate_effective"), cfg.obs_fields.index("rate_corrective")
+    for _ in range(cfg.n_steps // 4):
+        switch = torch.rand(16, cfg.N, generator=g) < 0.01
+        sim.step(state, switch, g)
+        assert bool((state.window_sum[:, 2] <= state.window_sum[:, 1]).all())
+        obs = sim.observe(state)
+        assert bool((obs >= 0).all()) and bool((obs <= high).all())
+    assert float(obs[..., corr].sum()) > 0  # robots did meet PLs
+    assert float(obs[..., corr].sum()) < float(obs[..., eff].sum())
+
+
+# --- rate_all_memory ---------------------------------------------------------------------------
+SCRIPT = [[(0, 1)], [], [(0, 2), (0, 3)], [(1, 2)], [], [], [(0, 1), (0, 1), (0, 4)], [], []]
+
+
+@pytest.mark.parametrize("tau_memory, dt", [(3.0, 1.0), (10.0, 0.5), (1.0, 1.0)])
+def test_memory_is_the_weighted_average_of_the_rates_so_far(tau_memory, dt):
+    sim = make_sim(tau_memory=tau_memory, dt=dt)
+    state = sim.init(1)
+    assert column(sim, state, "rate_all_memory") == [0.0] * 6  # nothing seen at t = 0
+    a = 1.0 - math.exp(-dt / tau_memory)
+    rates = []  # each step's rate of all interactions, per robot, 1/s
+    for t, events in enumerate(SCRIPT, start=1):
+        sim.apply(state, no_switch(sim), hand_draws(sim, events))
+        rates.append([sum(i in e for e in events) / dt for i in range(6)])
+        weights = [a * (1.0 - a) ** (t - k) for k in range(1, t + 1)]
+        expected = [sum(w * r[i] for w, r in zip(weights, rates)) / sum(weights)
+                    for i in range(6)]
+        got = column(sim, state, "rate_all_memory")
+        assert got == pytest.approx(expected, rel=1e-5, abs=1e-6), f"t={t}"
+
+
+def test_memory_of_a_steady_rate_is_that_rate():
+    # robot 0 meets someone every step: its rate is 1/dt at every step, whatever the weights
+    sim = make_sim(tau_memory=7.0, dt=0.5, T=50.0)
+    state = sim.init(1)
+    for t in range(40):
+        sim.apply(state, no_switch(sim), hand_draws(sim, [(0, 1 + t % 5)]))
+        assert column(sim, state, "rate_all_memory")[0] == pytest.approx(2.0, rel=1e-5)
+
+
+def test_memory_estimates_the_swarm_wide_rate_in_a_well_mixed_run():
+    # each robot is in an event at rate 2 r_int / N; the memory's average over the last 300 s
+    # of a 1000 s run (tau_memory 300 s) has a relative spread of about 1 / sqrt(20), the
+    # mean of 64 x 30 of them (not independent: each event counts for two) well under 1%
+    r_int, N = 1.0, 30
+    cfg = make_config("meanfield", r_int=r_int, tau_memory=300.0)
+    sim = Simulator(cfg)
+    g = torch.Generator().manual_seed(5)
+    state = sim.init(64, g)
+    for _ in range(cfg.n_steps):
+        sim.step(state, no_switch(sim, 64), g)
+    memory = sim.observe(state)[..., cfg.obs_fields.index("rate_all_memory")]
+    expected = 2 * r_int / N
+    assert float(memory.mean()) == pytest.approx(expected, rel=0.03)
+    assert float(memory.std()) / expected == pytest.approx(1 / math.sqrt(20), rel=0.3)
+
+
+# --- the environments' API checks ----------------------------------------------------------------
+def test_pettingzoo_env_with_both_columns_passes_parallel_api_test():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=r".*reset options \['options'\] are not read")
+        env = parallel_env(preset="meanfield", T=50.0, N=5, observe_corrective=True,
+                           tau_memory=20.0)
+        assert env.observation_space("robot_0").shape == (OBS_DIM + 2,)
+        parallel_api_test(env, num_cycles=1_000)
+
+
+def test_torchrl_env_with_both_columns_passes_check_env_specs():
+    env = SacrificeEnv(batch_size=3, preset="paper_abm", T=0.5, N=4, observe_corrective=True,
+                       tau_memory=1.0)
+    check_env_specs(env, seed=0)
+    assert env.observation_spec["agents", "observation"].shape == (3, 4, OBS_DIM + 2)
+
+
+# --- the learned actor ---------------------------------------------------------------------
+def test_actor_scales_the_extra_rates_like_the_paper_ones():
+    from train.args import Args
+    from train.networks import ObsScale, build_modules, rate_columns
+
+    fields = make_config("meanfield", observe_corrective=True, tau_memory=100.0).obs_fields
+    assert [fields[i] for i in rate_columns(fields)] == ["rate_all", "rate_effective",
+                                                         "rate_corrective", "rate_all_memory"]
+    actor, critic = build_modules(30, Args(), 200.0, fields)
+    scale = actor.module[0].module[0]
+    assert isinstance(scale, ObsScale)
+    obs = torch.zeros(1, 30, len(fields))
+    obs[..., rate_columns(fields)] = 0.05  # ten meetings in a 200 s window
+    out = scale(obs)
+    # the actor drops time_fraction, so the two extra rates are its last inputs
+    assert out[..., -2:].flatten().tolist() == pytest.approx([math.log(11.0)] * 60)
+    assert out.shape[-1] == len(fields) - 1
