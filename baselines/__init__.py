@@ -12,7 +12,10 @@
 - :class:`OnGrid` (beyond the paper): any of them deciding only every k steps, as a
   learned policy trained with an action repeat does;
 - :class:`Mixture` (beyond the paper): a share of the robots on one rule, the rest on
-  another, to measure what a swarm split between regimes costs.
+  another, to measure what a swarm split between regimes costs;
+- :class:`RegimeSwitching` (beyond the paper): individual switching or a feedback rule,
+  by the r_int a robot reads from the observation columns beyond the paper's
+  (``observe_corrective``, ``tau_memory``).
 
 Each acts on the batched observation of :meth:`sacrifice_env.Simulator.observe`, exactly what
 a learned policy sees (see :class:`Policy`), and on the PettingZoo env through
@@ -61,6 +64,7 @@ from .grid import OnGrid
 from .individual import IndividualSwitching
 from .mixture import Mixture
 from .optimal_fixed import OptimalFixed
+from .regime import RegimeSwitching
 
 BASELINES: dict[str, type[Policy]] = {
     "fixed": FixedModes,
@@ -81,6 +85,7 @@ __all__ = [
     "OnGrid",
     "OptimalFixed",
     "Policy",
+    "RegimeSwitching",
     "pettingzoo_actions",
     "with_initial_pl",
 ]

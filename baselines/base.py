@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from sacrifice_env import OBS_DIM, OBS_FIELDS, SwarmConfig
-from sacrifice_env.state import TYPE_FIELDS
+from sacrifice_env.state import EXTRA_FIELDS, TYPE_FIELDS
 
 # Observation columns the baselines read, by name, so that a reordering of OBS_FIELDS
 # cannot silently make a policy read the wrong quantity.
@@ -66,14 +66,21 @@ def own_generator(generator: torch.Generator | None) -> torch.Generator:
     return generator
 
 
+# the widths a config's observation can have: the paper's columns, then those of
+# heterogeneous robots and of the options beyond them (``SwarmConfig.obs_fields``)
+OBS_DIMS = tuple(sorted({OBS_DIM + t + e for t in (0, len(TYPE_FIELDS))
+                         for e in range(len(EXTRA_FIELDS) + 1)}))
+
+
 def check_obs(obs: torch.Tensor) -> None:
-    """Raise ValueError unless ``obs`` is a (B, N, OBS_DIM) tensor, or (B, N, OBS_DIM + 2)
-    with the ``TYPE_FIELDS`` of heterogeneous robots (which the baselines do not read)."""
-    dims = (OBS_DIM, OBS_DIM + len(TYPE_FIELDS))
-    if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] not in dims:
+    """Raise ValueError unless ``obs`` is a (B, N, D) tensor, D = OBS_DIM, or more with the
+    ``TYPE_FIELDS`` of heterogeneous robots and the ``EXTRA_FIELDS`` of the observation
+    options after the paper's columns (which the paper's baselines do not read)."""
+    if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or obs.shape[2] not in OBS_DIMS:
         shape = tuple(obs.shape) if isinstance(obs, torch.Tensor) else type(obs).__name__
-        raise ValueError(f"obs is {shape}: must be a (B, N, {dims[0]}) tensor, or "
-                         f"(B, N, {dims[1]}) for heterogeneous robots")
+        raise ValueError(f"obs is {shape}: must be a (B, N, D) tensor, D = {OBS_DIM} (the "
+                         f"paper's columns), or {OBS_DIMS[-1]} at most with the columns of "
+                         f"heterogeneous robots and the observation options")
 
 
 def with_initial_pl(policy: Policy, cfg: SwarmConfig) -> SwarmConfig:

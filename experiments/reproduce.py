@@ -16,6 +16,8 @@
 - Two regimes in one swarm (``mix.csv``, ``mix.png``; not with ``--quick``): individual
   switchers mixed by hand into a pool near the crossover, what a rule that reads the regime
   from its own rates pays there.
+- More observations (``observations.csv``, ``observations.png``; not with ``--quick``):
+  the hand rule and the generalist on the config with the columns beyond the paper's.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
@@ -470,6 +472,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `mix.csv`, `mix.png` | `meanfield` near the crossover with a share of the robots "
         "switching individually and the rest keeping a pool: what a swarm split between the "
         "two regimes loses |",
+        "| `policies/mappo_meanfield_general_obs_seed*`, `observations.csv`, "
+        "`observations.png` | `meanfield` with the observation columns beyond the paper's "
+        "(`observe_corrective`, `tau_memory`): `baselines.RegimeSwitching` and the "
+        "generalist trained on them, beside the committed generalist |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
@@ -524,6 +530,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         from .mix import readme_section as mix_section
 
         lines += [""] + mix_section(out)
+    if (out / "observations.csv").exists():  # not made by --quick
+        from .observations import readme_section as observations_section
+
+        lines += [""] + observations_section(out)
     if (out / "sensitivity_cylinder10.csv").exists():  # a step added after the others
         from .sensitivity import readme_section as sensitivity_section
 
@@ -538,7 +548,7 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
 
 
 STEPS = ("fig4", "certified", "fig5", "compare", "hardware", "learned", "dilemma", "pool",
-         "lockstep", "heldup", "mix", "benchmark", "sensitivity")
+         "lockstep", "heldup", "mix", "observations", "benchmark", "sensitivity")
 
 
 class StepsError(ValueError):
@@ -631,6 +641,12 @@ def reproduce(out: Path, quick: bool = False, steps: Sequence[str] = STEPS,
         start = time.perf_counter()
         mix(out)
         done("regime mix", start)
+    if "observations" in steps and not quick:
+        from .observations import observations
+
+        start = time.perf_counter()
+        observations(out)
+        done("more observations", start)
     if "sensitivity" in steps:
         from .sensitivity import sensitivity
 

@@ -205,3 +205,88 @@ def test_actor_scales_the_extra_rates_like_the_paper_ones():
     # the actor drops time_fraction, so the two extra rates are its last inputs
     assert out[..., -2:].flatten().tolist() == pytest.approx([math.log(11.0)] * 60)
     assert out.shape[-1] == len(fields) - 1
+
+
+def test_the_paper_baselines_run_on_the_wider_observations_as_on_the_paper_ones():
+    # they read the paper's columns only, and the options change no dynamics: the same runs
+    from baselines import AdaptiveSwitching, FeedbackSwitching
+    from sacrifice_env.evaluate import evaluate
+
+    plain = make_config("meanfield", r_int=1.0, T=100.0)
+    wide = plain.replace(observe_corrective=True, tau_memory=50.0)
+    for policy in (AdaptiveSwitching(alpha=0.01), FeedbackSwitching(1.0, 0.005, 0.015)):
+        a = evaluate(policy, plain, 4, seed=3)
+        b = evaluate(policy, wide, 4, seed=3)
+        assert a.steady.tolist() == b.steady.tolist()
+
+
+# --- RegimeSwitching, the rule that reads both columns ----------------------------------------
+def regime_obs(rows):
+    """(1, n, OBS_DIM + 2) observations of a config with both options: one robot per row
+    (state, rate_effective, rate_corrective, rate_all_memory)."""
+    fields = make_config("meanfield", observe_corrective=True, tau_memory=100.0).obs_fields
+    obs = torch.zeros((1, len(rows), len(fields)))
+    for i, (state, effective, corrective, memory) in enumerate(rows):
+        obs[0, i, fields.index("lost")] = float(state == "lost")
+        obs[0, i, fields.index("mode_DR")] = float(state in ("lost", "dr"))
+        obs[0, i, fields.index("mode_PL")] = float(state == "pl")
+        obs[0, i, fields.index("mode_PL_dagger")] = float(state == "pd")
+        obs[0, i, fields.index("rate_effective")] = effective
+        obs[0, i, fields.index("rate_corrective")] = corrective
+        obs[0, i, fields.index("rate_all_memory")] = memory
+    return obs
+
+
+def sure_regime(crossover=0.8):
+    from baselines import FeedbackSwitching, RegimeSwitching
+
+    # rates so large that an eligible robot switches in every step, so each action is exact
+    pools = {1.0: FeedbackSwitching(1e9, 0.01, 0.02), 10.0: FeedbackSwitching(1e9, 0.1, 0.2)}
+    return RegimeSwitching(pools, crossover=crossover, switch_rate=1e9)
+
+
+def test_regime_switching_acts_on_its_estimate_of_r_int_exactly():
+    # N = 30, r_hat = rate_all_memory * N / 2: memory 0.02 is r_hat 0.3, 0.1 is 1.5, 0.5 is 7.5
+    policy = sure_regime()
+    policy.reset(make_config("meanfield", observe_corrective=True, tau_memory=100.0), 1,
+                 torch.Generator().manual_seed(0))
+    rows = {
+        # below the crossover: individual, but a lost DR that met a PL waits
+        ("lost", 0.5, 0.0, 0.02): True,
+        ("lost", 0.5, 0.001, 0.02): False,
+        ("pl", 0.5, 0.0, 0.02): True,
+        ("dr", 0.5, 0.0, 0.02): False,
+        ("pd", 0.5, 0.0, 0.02): False,
+        # r_hat 1.5, nearest pool r_int 1: a lost DR by its corrective rate, a PL by its
+        # effective one, against that pool's thresholds
+        ("lost", 0.0, 0.009, 0.1): True,
+        ("lost", 0.0, 0.011, 0.1): False,
+        ("lost", 0.0, 0.011, 0.5): True,  # r_hat 7.5: nearer pool 10, threshold 0.1
+        ("pl", 0.019, 0.0, 0.1): True,
+        ("pl", 0.021, 0.0, 0.1): False,
+        ("pl", 0.021, 0.0, 0.5): True,
+        ("dr", 0.0, 0.0, 0.1): False,
+    }
+    got = policy.act(regime_obs(list(rows)))[0].tolist()
+    assert got == list(rows.values())
+
+
+def test_regime_switching_refuses_a_config_without_its_columns_and_bad_arguments():
+    from baselines import FeedbackSwitching, RegimeSwitching
+
+    for missing in (dict(observe_corrective=True), dict(tau_memory=100.0), {}):
+        with pytest.raises(ValueError, match="reads .*rate_corrective.*rate_all_memory"):
+            sure_regime().reset(make_config("meanfield", **missing), 1)
+    rule = FeedbackSwitching(1.0, 0.01, 0.02)
+    for kwargs, message in [
+        (dict(pools={}, crossover=1.0), "pools=.*non-empty"),
+        (dict(pools={1.0: "rule"}, crossover=1.0), r"pools\[1.0\]=.*FeedbackSwitching"),
+        (dict(pools={-1.0: rule}, crossover=1.0), "pools' r_int=-1.0 out of range"),
+        (dict(pools={1.0: rule}, crossover=0.0), "crossover=0.0 out of range"),
+        (dict(pools={1.0: rule}, crossover=math.nan), "crossover=nan out of range"),
+        (dict(pools={1.0: rule}, crossover=1.0, switch_rate=True), "switch_rate=True"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            RegimeSwitching(**kwargs)
+    with pytest.raises(RuntimeError, match="before reset"):
+        RegimeSwitching({1.0: rule}, 1.0).act(regime_obs([("lost", 0, 0, 0)]))

@@ -213,8 +213,10 @@ def test_r_L_factor_needs_a_loss_rate():
 
 def test_the_baselines_read_heterogeneous_observations_and_refuse_other_widths():
     check_obs(torch.zeros(1, 3, OBS_DIM + 2))
-    with pytest.raises(ValueError, match=f"{OBS_DIM} \\+ 2|{OBS_DIM + 2}"):
-        check_obs(torch.zeros(1, 3, OBS_DIM + 1))
+    check_obs(torch.zeros(1, 3, OBS_DIM + 4))  # and both observation options
+    for width in (OBS_DIM - 1, OBS_DIM + 5, 3):
+        with pytest.raises(ValueError, match=f"D = {OBS_DIM} .* {OBS_DIM + 4} at most"):
+            check_obs(torch.zeros(1, 3, width))
 
 
 def test_torchrl_env_with_heterogeneous_robots_passes_check_env_specs():

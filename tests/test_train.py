@@ -194,6 +194,18 @@ def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
     general = point_argv("mappo", "meanfield", GENERAL, 0, tmp_path / "g")
     assert general[6:] == settings("mappo", "meanfield", GENERAL)  # no r_int of a point
     assert parse_args(general).mappo
+    # the generalist on the wider observations: the same flags and the two columns, in the
+    # config it trains and is evaluated on
+    from train.mappo import _configs
+    from train.sweep import GENERAL_OBS, run_name
+
+    wide = point_argv("mappo", "meanfield", GENERAL_OBS, 1, tmp_path / "o")
+    assert wide[6:] == [*general[6:], "--set", "observe_corrective=True",
+                        "--set", "tau_memory=500.0"]
+    for cfg in _configs(parse_args(wide)):
+        assert cfg.obs_fields[-2:] == ("rate_corrective", "rate_all_memory")
+        assert cfg.tau_memory == 500.0
+    assert run_name("mappo", "meanfield", GENERAL_OBS, 1) == "mappo_meanfield_general_obs_seed1"
 
 
 def test_learned_policy_checks_its_robot_count(trained):

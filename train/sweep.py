@@ -18,11 +18,13 @@ Each run takes one torch thread (``--threads`` to change it): two sweeps side by
 on its own points, use a 2-core machine best; a single run alone goes faster on both.
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
-are ``mappo_meanfield_general_seed<s>``; the individual-reward runs of the sacrifice
-dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of the suite
-are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the trained
-policies is part of ``sacrifice reproduce`` (``experiments.learned``, ``experiments.hardware``,
-``experiments.dilemma`` and ``experiments.benchmark``).
+are ``mappo_meanfield_general_seed<s>`` (``mappo_meanfield_general_obs_seed<s>`` on the
+config with the observation columns beyond the paper's); the individual-reward runs of the
+sacrifice dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of
+the suite are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the
+trained policies is part of ``sacrifice reproduce`` (``experiments.learned``,
+``experiments.hardware``, ``experiments.dilemma``, ``experiments.observations`` and
+``experiments.benchmark``).
 """
 
 from __future__ import annotations
@@ -77,6 +79,15 @@ GENERAL = "general"
 GENERALIST = {
     "meanfield": ["--train-set", "r_int_range=(0.01,100)", "--set", "r_int=1.0",
                   "--total-iters", "60", "--eval-every", "10", "--select", "last"],
+}
+# The generalist again, on the config with the two observation columns beyond the paper's
+# (issue #11): a DR's windowed meetings with PLs alone, and the rate of all its meetings
+# under a memory of 500 s (2.5 windows), from which a robot can read r_int better than
+# from its window. experiments.observations evaluates it beside the committed generalist.
+GENERAL_OBS = "general_obs"
+GENERALIST_OBS = {
+    "meanfield": [*GENERALIST["meanfield"], "--set", "observe_corrective=True",
+                  "--set", "tau_memory=500.0"],
 }
 
 # The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
@@ -134,6 +145,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
         return flags
     if r_int == GENERAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
+    if r_int == GENERAL_OBS:
+        return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST_OBS[preset]]
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
@@ -141,8 +154,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
              reward: str = "team") -> str:
-    if r_int == GENERAL:
-        return f"{algo}_{preset}_{GENERAL}_seed{seed}"
+    if r_int in (GENERAL, GENERAL_OBS):
+        return f"{algo}_{preset}_{r_int}_seed{seed}"
     if _task_of(r_int) is not None:
         return f"{algo}_task_{_task_of(r_int)}_seed{seed}"
     if r_int is None:
@@ -155,7 +168,7 @@ def point_argv(algo: str, preset: str, r_int: float | str | None, seed: int, out
                extra: list[str] = (), reward: str = "team") -> list[str]:
     """train.mappo's command line for one point of the sweep, its run written to ``out``."""
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
-    if r_int is not None and r_int != GENERAL and _task_of(r_int) is None:
+    if r_int is not None and r_int not in (GENERAL, GENERAL_OBS) and _task_of(r_int) is None:
         argv += ["--set", f"r_int={r_int!r}"]
     argv += [*settings(algo, preset, r_int, reward), *extra]
     if algo == "ippo":
@@ -223,7 +236,9 @@ def main(argv=None) -> int:
     parser.add_argument("--r-int", type=float, nargs="+", default=None,
                         help="only these r_int values of the grid")
     parser.add_argument("--generalist", action="store_true",
-                        help="only the generalists (one MAPPO policy for every r_int)")
+                        help="only the generalists (one MAPPO policy for every r_int, on the "
+                             "paper's observations and on the config with the two columns "
+                             "beyond them)")
     parser.add_argument("--task", nargs="+", metavar="NAME", choices=TASK_RUNS, default=None,
                         help="only MAPPO on these tasks of the suite (choices: "
                              f"{', '.join(TASK_RUNS)}), in results/policies/tasks/")
@@ -265,6 +280,8 @@ def main(argv=None) -> int:
     if args.r_int is None:
         points += [("mappo", p, GENERAL, s, "team") for p in presets if p in GENERALIST
                    for s in args.seeds if "mappo" in (args.algo or ALGOS)]
+        points += [("mappo", p, GENERAL_OBS, s, "team") for p in presets if p in GENERALIST_OBS
+                   for s in args.seeds if "mappo" in (args.algo or ALGOS)]
     if args.r_int is None and "mappo" in (args.algo or ALGOS):
         from sacrifice_env.tasks import task
 
@@ -275,7 +292,7 @@ def main(argv=None) -> int:
         parser.error("--generalist, --dilemma and --task each select a part of the sweep: "
                      "give one")
     if args.generalist:
-        points = [pt for pt in points if pt[2] == GENERAL]
+        points = [pt for pt in points if pt[2] in (GENERAL, GENERAL_OBS)]
     if args.dilemma:
         points = [pt for pt in points if pt[4] == INDIVIDUAL]
     if args.task is not None:

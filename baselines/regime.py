@@ -1,0 +1,102 @@
+"""A rule that reads its regime from a long view of the interaction rate (beyond the paper).
+
+Below the crossover individual switching is the optimum, above it a pool of PLs. A rule that
+does not know r_int can estimate it: a robot meets the others at 2 r_int / N, so
+``r_hat = rate_all_memory * N / 2``. :class:`RegimeSwitching` needs the two observation
+columns beyond the paper's (``observe_corrective=True`` and ``tau_memory``):
+
+- where ``r_hat`` is below ``crossover``, it switches individually, with a hedge: a lost DR
+  switches, at ``switch_rate`` per second, only while it met no PL in its window
+  (``rate_corrective`` = 0), and a PL switches back at that rate. A robot that misreads the
+  regime inside a pool of PLs so waits to be corrected instead of leaving the pool's DRs
+  for PL_dagger;
+- where it is above, the feedback rule (:class:`FeedbackSwitching`) of the ``pools`` entry
+  whose r_int is nearest ``r_hat`` (in log r_int), with a lost DR's threshold on
+  ``rate_corrective``, a PL's on ``rate_effective`` as in that rule.
+
+``pools`` maps r_int values to feedback rules (the tables' searched rules above the
+crossover, say); nothing in it is searched for this rule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from numbers import Real
+
+import torch
+
+from sacrifice_env import SwarmConfig
+
+from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs, own_generator
+from .feedback import FeedbackSwitching
+
+NEEDS = ("rate_corrective", "rate_all_memory")
+
+
+def _positive(name: str, value) -> float:
+    ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value <= 0:
+        raise ValueError(f"{name}={value!r} out of range: must be a finite float > 0")
+    return float(value)
+
+
+class RegimeSwitching(Policy):
+    """``RegimeSwitching(pools, crossover, switch_rate=4.0)``: ``pools`` a non-empty
+    ``{r_int: FeedbackSwitching}``, ``crossover`` an r_int (1/s), ``switch_rate`` the
+    individual mode's rate (1/s)."""
+
+    name = "regime"
+
+    def __init__(self, pools: Mapping[float, FeedbackSwitching], crossover: float,
+                 switch_rate: float = 4.0) -> None:
+        if not isinstance(pools, Mapping) or not pools:
+            raise ValueError(f"pools={pools!r}: must be a non-empty mapping of r_int to "
+                             f"FeedbackSwitching")
+        for r_int, rule in pools.items():
+            _positive("pools' r_int", r_int)
+            if not isinstance(rule, FeedbackSwitching):
+                raise ValueError(f"pools[{r_int!r}]={rule!r}: must be a FeedbackSwitching")
+        self.pools = dict(sorted((float(r), rule) for r, rule in pools.items()))
+        self.crossover = _positive("crossover", crossover)
+        self.switch_rate = _positive("switch_rate", switch_rate)
+        self._generator: torch.Generator | None = None
+
+    def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
+        missing = [name for name in NEEDS if name not in cfg.obs_fields]
+        if missing:
+            raise ValueError(f"RegimeSwitching reads {list(NEEDS)}; this config has no "
+                             f"{missing}: give it observe_corrective=True and tau_memory")
+        self._generator = own_generator(generator)
+        self._half_n = cfg.N / 2.0
+        self._corrective = cfg.obs_fields.index("rate_corrective")
+        self._memory = cfg.obs_fields.index("rate_all_memory")
+        rates = torch.tensor(list(self.pools), dtype=torch.float64)
+        self._edges = (rates[1:] * rates[:-1]).sqrt().to(torch.float32)  # geometric midpoints
+        rules = list(self.pools.values())
+        self._p = torch.tensor([-math.expm1(-r.switch_rate * cfg.dt) for r in rules])
+        self._dr = torch.tensor([r.dr_below for r in rules], dtype=torch.float32)
+        self._pl = torch.tensor([r.pl_below for r in rules], dtype=torch.float32)
+        self._p_individual = -math.expm1(-self.switch_rate * cfg.dt)
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        check_obs(obs)
+        if self._generator is None:
+            raise RuntimeError("RegimeSwitching.act() called before reset(cfg, B, generator)")
+        device = obs.device
+        r_hat = obs[..., self._memory] * self._half_n
+        pool = torch.bucketize(r_hat, self._edges.to(device))
+        corrective = obs[..., self._corrective]
+        lost, pl = obs[..., LOST] > 0.5, obs[..., MODE_PL] > 0.5
+        below = r_hat < self.crossover
+        u = torch.rand(obs.shape[:2], generator=self._generator,
+                       device=self._generator.device).to(device)
+        individual = below & ((lost & (corrective == 0)) | pl) & (u < self._p_individual)
+        feedback = ((lost & (corrective < self._dr.to(device)[pool]))
+                    | (pl & (obs[..., RATE_EFFECTIVE] < self._pl.to(device)[pool])))
+        feedback &= ~below & (u < self._p.to(device)[pool])
+        return individual | feedback
+
+    def __repr__(self) -> str:
+        return (f"RegimeSwitching(pools={self.pools!r}, crossover={self.crossover!r}, "
+                f"switch_rate={self.switch_rate!r})")

@@ -1,0 +1,195 @@
+"""More observations (issue #11): what a rule and a policy that do not know r_int reach when
+each robot also sees its meetings with PLs alone and a long view of its interaction rate.
+
+On the paper's observations every rule that reads the regime from its 200 s window, and the
+generalist, stays near 0.8 of the optimum somewhere around the crossover (``mix.csv`` shows
+why). The two options beyond the paper's columns (``observe_corrective``, ``tau_memory``)
+leave the dynamics as they are and add what those rules lacked. At every ``meanfield``
+point of the training sweep, on the config with both options (``FIELDS``), this step
+simulates, on the learned tables' protocol (seed ``EVAL_SEED``, the steady state of the
+paper's start):
+
+- ``regime``: :class:`baselines.RegimeSwitching`, hedged individual switching below the
+  crossover and the tables' searched feedback rules of r_int 1, 3 and 100 above it. Its
+  crossover is the geometric midpoint of the sweep's points 0.7 and 1, between which eq. 3's
+  fixed pool overtakes individual switching; nothing is searched for it;
+- ``generalist``: the committed generalist's seeds, which read the paper's columns only (the
+  same runs as on the paper's config, since the options change no dynamics);
+- ``generalist_obs``: the generalist trained on the config with both options
+  (``python -m train.sweep --generalist``), where its policies are committed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+from sacrifice_env import analytic
+from sacrifice_env.config import make_config
+from sacrifice_env.evaluate import Summary, evaluate
+from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
+
+from .learned import EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
+
+FIELDS = {"observe_corrective": True, "tau_memory": 500.0}  # train.sweep's GENERALIST_OBS
+POOLS = (1.0, 3.0, 100.0)  # the sweep's points whose optimum is a pool of PLs
+CROSSOVER = math.sqrt(0.7 * 1.0)
+RUNS = 256  # per policy (per training seed) and r_int
+GENERALIST_OBS = "generalist_obs"
+GENERALIST_OBS_GLOB = "mappo_meanfield_general_obs_seed*.pt"
+POLICIES = ("regime", GENERALIST, GENERALIST_OBS)
+
+
+def _points() -> tuple[float, ...]:
+    from train.sweep import R_INT
+
+    return R_INT["meanfield"]
+
+
+def pool_rules(cache: str | None) -> dict:
+    """The learned tables' feedback rules at ``POOLS`` (read from ``cache``, else searched
+    as the tables do), on the paper's config: the searches are of the paper's columns."""
+    from .learned import feedback_policy
+
+    return {r: feedback_policy(make_config("meanfield", r_int=r), cache).policy for r in POOLS}
+
+
+def _row(result, optimum, policy: str, training_seed: str = "") -> dict:
+    steady = Summary.of(result.steady)
+    robots = result.steady_occupancy * result.config.N  # AgentState order
+    return {"policy": policy, "training_seed": training_seed, "r_int": result.config.r_int,
+            "optimum": optimum.productivity, "optimum_strategy": optimum.strategy,
+            "steady_mean": steady.mean, "steady_std": steady.std, "steady_ci95": steady.ci95,
+            "over_optimum": steady.mean / optimum.productivity, "pl": float(robots[3]),
+            "pl_dagger": float(robots[2]), "lost_dr": float(robots[1]), "runs": result.runs}
+
+
+def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict) -> list[dict]:
+    """Every policy's rows at one r_int; ``pools`` {r_int: (switch_rate, dr_below,
+    pl_below)}, ``files`` {policy: [policy files]}."""
+    import torch
+
+    from baselines import FeedbackSwitching, RegimeSwitching
+    from train.policy import LearnedPolicy
+
+    torch.set_num_threads(1)
+    cfg = make_config("meanfield", r_int=r_int, **fields)
+    optimum = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+    rule = RegimeSwitching({r: FeedbackSwitching(*p) for r, p in pools.items()}, CROSSOVER)
+    rows = [_row(evaluate(rule, cfg, runs, seed=EVAL_SEED), optimum, "regime")]
+    for policy, paths in files.items():
+        rows += [_row(evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED), optimum, policy,
+                      Path(f).stem.rsplit("_seed", 1)[1]) for f in paths]
+    return rows
+
+
+def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None = None,
+                 fields: dict | None = None, policies: Path | None = None,
+                 pools: dict | None = None) -> list[dict]:
+    """Every policy at every point; write ``observations.csv`` and ``observations.png``.
+    ``fields`` replaces ``FIELDS`` on top of the preset, ``pools`` ({r_int: (switch_rate,
+    dr_below, pl_below)}) the cached feedback rules (tests); ``policies`` is the folder of
+    the learned policies (default ``out / "policies"``)."""
+    from baselines import FeedbackSwitching, RegimeSwitching
+    from sacrifice_env.points import run_all
+
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
+        raise ValueError(f"runs={runs!r} out of range: must be an int >= 1")
+    fields = dict(FIELDS if fields is None else fields)
+    points = tuple(_points() if points is None else points)
+    for r_int in points:  # every point's config checked before anything runs
+        make_config("meanfield", r_int=r_int, **fields)
+    if pools is None:
+        cache = out / "feedback_search.csv"
+        rules = pool_rules(str(cache) if cache.exists() else None)
+        pools = {r: (p.switch_rate, p.dr_below, p.pl_below) for r, p in rules.items()}
+    rules = {r: FeedbackSwitching(*p) for r, p in pools.items()}
+    RegimeSwitching(rules, CROSSOVER)  # checks the pools' r_int before anything runs
+    folder = Path(policies if policies is not None else out / "policies")
+    files = {GENERALIST: sorted(map(str, folder.glob(GENERALIST_GLOB))),
+             GENERALIST_OBS: sorted(map(str, folder.glob(GENERALIST_OBS_GLOB)))}
+    files = {k: v for k, v in files.items() if v}
+    start = time.perf_counter()
+    values = run_all(point, [(r, pools, files, runs, fields) for r in points],
+                     what="observations point", job="more observations",
+                     workers=os.cpu_count() or 1, desc="observation points")
+    rows = [row for rows in values for row in rows]
+    pool_text = "; ".join(f"r_int {r:g}: {feedback_parameters(rule)}"
+                          for r, rule in sorted(rules.items()))
+    prov = (f"sacrifice reproduce (more observations): meanfield with {fields}, r_int in "
+            f"{list(points)}; regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
+            f"pools {pool_text}; {GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
+            f"{GENERALIST_OBS_GLOB} ({sum(map(len, files.values()))} policy files), one row a "
+            f"training seed; {runs} runs each, seed {EVAL_SEED}, steady state = last half; "
+            f"pl, pl_dagger, lost_dr: mean robots in each; commit {commit()}")
+    write_atomic(out / "observations.csv", csv_text(rows, prov))
+    _figure(out, rows)
+    print(f"sacrifice observations: {len(rows)} rows in {time.perf_counter() - start:.1f} s")
+    return rows
+
+
+def pooled(rows: list[dict]) -> dict:
+    """{(policy, r_int): (mean ratio to the optimum, its 95% half-width)} over a policy's
+    training seeds (equal runs each, so the mean of their means)."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["policy"], float(r["r_int"])), []).append(r)
+    out = {}
+    for key, group in groups.items():
+        optimum = float(group[0]["optimum"])
+        mean = sum(float(r["steady_mean"]) for r in group) / len(group)
+        half = math.sqrt(sum(float(r["steady_ci95"]) ** 2 for r in group)) / len(group)
+        out[key] = (mean / optimum, half / optimum)
+    return out
+
+
+def _figure(out: Path, rows: list[dict]) -> None:
+    import matplotlib.pyplot as plt
+
+    table = pooled(rows)
+    points = sorted({r for _, r in table})
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for i, policy in enumerate(p for p in POLICIES if (p, points[0]) in table):
+        y = [table[(policy, r)][0] for r in points]
+        err = [table[(policy, r)][1] for r in points]
+        ax.errorbar(points, y, yerr=err, fmt="o-", color=f"C{i}", capsize=3, label=policy)
+    ax.axhline(0.9, color="grey", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("r_int (1/s)")
+    ax.set_ylabel("steady productivity / optimum")
+    ax.set_title("rules that do not know r_int, with more observations")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, out / "observations.png")
+    plt.close(fig)
+
+
+def readme_section(out: Path) -> list[str]:
+    """The more-observations part of results/README.md."""
+    rows = read_csv(out / "observations.csv")
+    table = pooled(rows)
+    points = sorted({r for _, r in table})
+    policies = [p for p in POLICIES if (p, points[0]) in table]
+    runs = rows[0]["runs"]
+    lines = [
+        "## More observations (`observations.csv`, `observations.png`)",
+        "",
+        "`meanfield` with `observe_corrective=True` (a DR's meetings with PLs alone) and "
+        f"`tau_memory={FIELDS['tau_memory']:g}` (its rate of all meetings under a memory of "
+        f"{FIELDS['tau_memory']:g} s), the dynamics unchanged; {runs} runs per policy and "
+        f"training seed, seed {EVAL_SEED}, steady state, as fractions of the optimum "
+        "(training seeds pooled). `regime` is `baselines.RegimeSwitching` (hedged individual "
+        f"switching below an estimated r_int of {CROSSOVER:.3f}, the tables' feedback rules "
+        "of r_int 1, 3 and 100 above it); `generalist` the committed generalist, which reads "
+        "the paper's columns only; `generalist_obs` the generalist trained with both.",
+        "",
+        "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
+        "|---|" + "---|" * (len(points) + 1),
+    ]
+    for p in policies:
+        ratios = [table[(p, r)] for r in points]
+        lines.append(f"| {p} | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
+                     + f" | {min(m for m, _ in ratios):.3f} |")
+    return lines
