@@ -11,8 +11,11 @@ columns beyond the paper's (``observe_corrective=True`` and ``tau_memory``):
   regime inside a pool of PLs so waits to be corrected instead of leaving the pool's DRs
   for PL_dagger;
 - where it is above, the feedback rule (:class:`FeedbackSwitching`) of the ``pools`` entry
-  whose r_int is nearest ``r_hat`` (in log r_int), with a lost DR's threshold on
-  ``rate_corrective``, a PL's on ``rate_effective`` as in that rule.
+  whose r_int is nearest ``r_hat`` (in log r_int), as that rule is, on ``rate_effective``.
+  Its lost DRs count PL_dagger robots as PLs, which is what stops a pool from growing
+  without bound: from the all-DR start, a rule that counted PLs alone would see none for
+  the first tau_p and send nearly every lost DR to PL_dagger, and at large r_int its PLs,
+  who meet many DRs, would never leave (0.68 of the optimum at r_int = 100, measured).
 
 ``pools`` maps r_int values to feedback rules (the tables' searched rules above the
 crossover, say); nothing in it is searched for this rule.
@@ -92,8 +95,9 @@ class RegimeSwitching(Policy):
         u = torch.rand(obs.shape[:2], generator=self._generator,
                        device=self._generator.device).to(device)
         individual = below & ((lost & (corrective == 0)) | pl) & (u < self._p_individual)
-        feedback = ((lost & (corrective < self._dr.to(device)[pool]))
-                    | (pl & (obs[..., RATE_EFFECTIVE] < self._pl.to(device)[pool])))
+        effective = obs[..., RATE_EFFECTIVE]
+        feedback = ((lost & (effective < self._dr.to(device)[pool]))
+                    | (pl & (effective < self._pl.to(device)[pool])))
         feedback &= ~below & (u < self._p.to(device)[pool])
         return individual | feedback
 

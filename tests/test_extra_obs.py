@@ -257,11 +257,12 @@ def test_regime_switching_acts_on_its_estimate_of_r_int_exactly():
         ("pl", 0.5, 0.0, 0.02): True,
         ("dr", 0.5, 0.0, 0.02): False,
         ("pd", 0.5, 0.0, 0.02): False,
-        # r_hat 1.5, nearest pool r_int 1: a lost DR by its corrective rate, a PL by its
-        # effective one, against that pool's thresholds
-        ("lost", 0.0, 0.009, 0.1): True,
-        ("lost", 0.0, 0.011, 0.1): False,
-        ("lost", 0.0, 0.011, 0.5): True,  # r_hat 7.5: nearer pool 10, threshold 0.1
+        # r_hat 1.5, nearest pool r_int 1: that pool's rule on the effective rate, whatever
+        # the corrective one
+        ("lost", 0.009, 0.0, 0.1): True,
+        ("lost", 0.011, 0.0, 0.1): False,
+        ("lost", 0.009, 0.5, 0.1): True,
+        ("lost", 0.011, 0.0, 0.5): True,  # r_hat 7.5: nearer pool 10, threshold 0.1
         ("pl", 0.019, 0.0, 0.1): True,
         ("pl", 0.021, 0.0, 0.1): False,
         ("pl", 0.021, 0.0, 0.5): True,
