@@ -2,9 +2,10 @@
 
     .venv/bin/python bench/scenarios.py [--repeats 7] [--steps 2000] [--threads 1]
 
-For every scenario task of the suite (``sacrifice_env.tasks``), the batched core's time per step and
-observation (B swarms of N = 30, random switching at 1% a step) on its base preset with and without the
-scenario's fields, as medians of ``--repeats`` interleaved runs, and their ratio. The runs
+For every scenario task of the suite (``sacrifice_env.tasks``) and the observation columns
+beyond the paper's, the batched core's time per step and observation (B swarms of N = 30,
+random switching at 1% a step) on its base preset with and without the scenario's fields,
+as medians of ``--repeats`` interleaved runs, and their ratio. The runs
 alternate between the two configs so that a drift in the machine's speed hits both.
 """
 
@@ -20,9 +21,13 @@ import torch
 from sacrifice_env import Simulator, make_config
 from sacrifice_env.tasks import TASKS
 
-# (scenario, base preset, its fields): the settings of the suite's scenario tasks
+# (scenario, base preset, its fields): the settings of the suite's scenario tasks, and the
+# observation columns beyond the paper's (no task: they change what a robot sees, not the
+# dynamics), as experiments.observations sets them
 SCENARIOS = tuple((t.scenario, t.preset, t.fields) for t in TASKS.values()
-                  if t.scenario != "paper")
+                  if t.scenario != "paper") + (
+    ("observations", "meanfield", {"r_int": 1.0, "observe_corrective": True,
+                                   "tau_memory": 500.0}),)
 
 
 def seconds_per_step(cfg, B: int, steps: int, seed: int = 0) -> float:
