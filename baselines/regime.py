@@ -8,8 +8,7 @@ columns beyond the paper's (``observe_corrective=True`` and ``tau_memory``):
 - where ``r_hat`` is below ``crossover``, it switches individually, with a hedge: a lost DR
   switches, at ``switch_rate`` per second, only while it met no PL in its window
   (``rate_corrective`` = 0), and a PL switches back at that rate. A robot that misreads the
-  regime inside a pool of PLs so waits to be corrected instead of leaving the pool's DRs
-  for PL_dagger;
+  regime inside a pool of PLs so waits to be corrected instead of going to PL_dagger;
 - where it is above, the feedback rule (:class:`FeedbackSwitching`) of the ``pools`` entry
   whose r_int is nearest ``r_hat`` (in log r_int), as that rule is, on ``rate_effective``.
   Its lost DRs count PL_dagger robots as PLs, which is what stops a pool from growing
