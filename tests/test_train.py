@@ -201,7 +201,8 @@ def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
 
     wide = point_argv("mappo", "meanfield", GENERAL_OBS, 1, tmp_path / "o")
     assert wide[6:] == [*general[6:], "--set", "observe_corrective=True",
-                        "--set", "tau_memory=500.0"]
+                        "--set", "tau_memory=500.0", "--entropy", "0.01"]
+    assert parse_args(wide).entropy == 10 * parse_args(general).entropy
     for cfg in _configs(parse_args(wide)):
         assert cfg.obs_fields[-2:] == ("rate_corrective", "rate_all_memory")
         assert cfg.tau_memory == 500.0
