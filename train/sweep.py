@@ -84,10 +84,10 @@ GENERALIST = {
 # (issue #11): a DR's windowed meetings with PLs alone, and the rate of all its meetings
 # under a memory of 500 s (2.5 windows), from which a robot can read r_int better than
 # from its window. experiments.observations evaluates it beside the committed generalist.
-# Ten times the entropy bonus: at 0.001 its entropy fell below 0.01 by iteration 30 and
-# two of three seeds kept a pool of PLs at r_int 0.3 and 0.5 (0.60-0.73 of the optimum);
-# at 0.01 all three switch individually there (0.95-0.97 at 0.3), and the floor over the
-# sweep's points moved from r_int 0.3 to 1 (README, "More observations").
+# Ten times the entropy bonus: at 0.001 two of three seeds kept a pool of PLs at r_int 0.3
+# and 0.5 (0.60-0.73 of the optimum); at 0.01 all three switch individually at 0.3
+# (0.96-0.99) and the floor over the sweep's points moved from r_int 0.3 (0.649) to 1
+# (0.732), README "More observations". Their last entropies are alike under both bonuses.
 GENERAL_OBS = "general_obs"
 GENERALIST_OBS = {
     "meanfield": [*GENERALIST["meanfield"], "--set", "observe_corrective=True",
