@@ -535,6 +535,12 @@ class SwarmConfig:
         return min(max(1, steps_for(self.window, self.dt)), self.n_steps)
 
     @property
+    def window_rows(self) -> int:
+        """Counts each robot's window keeps per step: all and effective interactions, and
+        with ``observe_corrective`` a DR's meetings with a PL."""
+        return 3 if self.observe_corrective else 2
+
+    @property
     def tau_p_steps(self) -> int:
         """Steps a deterministic PL_dagger lasts: the first step end at or after tau_p."""
         return max(1, steps_for(self.tau_p, self.dt))

@@ -122,8 +122,7 @@ class Simulator:
         self._initial_mode = torch.full((cfg.N,), DR, dtype=torch.int64, device=self.device)
         self._initial_mode[list(cfg.initial_pl_indices)] = PL
         self._W = cfg.window_steps
-        # window rows: all, effective, and with observe_corrective a DR's meetings with a PL
-        self._C = 3 if cfg.observe_corrective else 2
+        self._C = cfg.window_rows
         # tau_memory: each step's all-interactions rate enters an exponential average
         # with weight _mem_a; observed, it is divided by the weight the steps so far hold
         self._mem_a = None if cfg.tau_memory is None else -math.expm1(-cfg.dt / cfg.tau_memory)

@@ -22,11 +22,10 @@ class TooLarge(ValueError, MemoryError):
 
 
 def batch_bytes(cfg, B: int) -> int:
-    """A generous estimate of one batch's memory: the interaction windows (two counts of
-    at most two bytes per robot and step of the window) and about 200 bytes per robot for
-    the state, the observations and one step's temporaries."""
-    rows = 3 if cfg.observe_corrective else 2
-    window = B * cfg.window_steps * rows * cfg.N * 2
+    """A generous estimate of one batch's memory: the interaction windows (``window_rows``
+    counts of at most two bytes per robot and step of the window) and about 200 bytes per
+    robot for the state, the observations and one step's temporaries."""
+    window = B * cfg.window_steps * cfg.window_rows * cfg.N * 2
     per_robot = B * cfg.N * 200
     return window + per_robot
 
