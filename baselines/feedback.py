@@ -33,9 +33,11 @@ from sacrifice_env import SwarmConfig
 from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs, own_generator
 
 
-def _check_rate(name: str, value, allow_inf: bool) -> float:
+def check_rate(name: str, value, allow_inf: bool = False) -> float:
+    """``value`` as a float: a finite float > 0, or with ``allow_inf`` a float >= 0 (inf
+    allowed, a threshold that is never reached); else ValueError naming ``name``."""
     ok = isinstance(value, Real) and not isinstance(value, bool) and not math.isnan(value)
-    ok = ok and value >= 0 and (allow_inf or math.isfinite(value))
+    ok = ok and (value >= 0 if allow_inf else value > 0 and math.isfinite(value))
     if not ok:
         allowed = "a float >= 0 (inf allowed)" if allow_inf else "a finite float > 0"
         raise ValueError(f"{name}={value!r} out of range: must be {allowed}")
@@ -52,11 +54,9 @@ class FeedbackSwitching(Policy):
     name = "feedback"
 
     def __init__(self, switch_rate: float, dr_below: float, pl_below: float) -> None:
-        self.switch_rate = _check_rate("switch_rate", switch_rate, allow_inf=False)
-        if self.switch_rate == 0:
-            raise ValueError("switch_rate=0 out of range: must be a finite float > 0")
-        self.dr_below = _check_rate("dr_below", dr_below, allow_inf=True)
-        self.pl_below = _check_rate("pl_below", pl_below, allow_inf=True)
+        self.switch_rate = check_rate("switch_rate", switch_rate)
+        self.dr_below = check_rate("dr_below", dr_below, allow_inf=True)
+        self.pl_below = check_rate("pl_below", pl_below, allow_inf=True)
         self._p: torch.Tensor | float | None = None
         self._generator: torch.Generator | None = None
 

@@ -24,23 +24,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from numbers import Real
 
 import torch
 
 from sacrifice_env import SwarmConfig
 
 from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs, own_generator
-from .feedback import FeedbackSwitching
+from .feedback import FeedbackSwitching, check_rate
 
 NEEDS = ("rate_corrective", "rate_all_memory")
-
-
-def _positive(name: str, value) -> float:
-    ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value <= 0:
-        raise ValueError(f"{name}={value!r} out of range: must be a finite float > 0")
-    return float(value)
 
 
 class RegimeSwitching(Policy):
@@ -56,12 +48,12 @@ class RegimeSwitching(Policy):
             raise ValueError(f"pools={pools!r}: must be a non-empty mapping of r_int to "
                              f"FeedbackSwitching")
         for r_int, rule in pools.items():
-            _positive("pools' r_int", r_int)
+            check_rate("pools' r_int", r_int)
             if not isinstance(rule, FeedbackSwitching):
                 raise ValueError(f"pools[{r_int!r}]={rule!r}: must be a FeedbackSwitching")
         self.pools = dict(sorted((float(r), rule) for r, rule in pools.items()))
-        self.crossover = _positive("crossover", crossover)
-        self.switch_rate = _positive("switch_rate", switch_rate)
+        self.crossover = check_rate("crossover", crossover)
+        self.switch_rate = check_rate("switch_rate", switch_rate)
         self._generator: torch.Generator | None = None
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:

@@ -70,7 +70,7 @@ def test_a_policy_of_the_wider_observations_refuses_the_papers_config(tmp_path):
     (dict(runs=0), "runs=0 out of range"),
     (dict(points=(-1.0,)), "r_int=-1.0 out of range"),
     (dict(fields={"tau_memory": 0.0}), "tau_memory=0.0 out of range"),
-    (dict(pools={1.0: (0.0, 0.1, 0.1)}), "switch_rate=0 out of range"),
+    (dict(pools={1.0: (0.0, 0.1, 0.1)}), "switch_rate=0.0 out of range: must be a finite float > 0"),
     (dict(pools={math.nan: (1.0, 0.1, 0.1)}), "pools' r_int=nan out of range"),
 ])
 def test_the_observations_step_refuses_bad_arguments_before_writing(tmp_path, kwargs, message):
