@@ -242,12 +242,68 @@ def test_resume_refuses_arguments_that_differ_from_the_checkpoint(tmp_path):
         train(parse_args(args + ["--total-iters", "2", "--resume", "--num-envs", "4"]))
 
 
+def test_an_actor_that_drops_a_column_does_not_read_it(tmp_path):
+    train(parse_args(EASY + ["--set", "T=0.5", "--total-iters", "2", "--actor-drop", "rate_all",
+                             "--out", str(tmp_path)]))
+    policy = LearnedPolicy(tmp_path / "policy.pt")
+    assert policy.args.actor_drop == ["rate_all"]
+    obs = torch.rand(3, 6, len(OBS_FIELDS), generator=torch.Generator().manual_seed(0))
+    obs[..., OBS_FIELDS.index("rate_all")] *= 0.1
+    logits = policy._net(obs)
+    for name, same in (("rate_all", True), ("time_fraction", True), ("rate_effective", False),
+                       ("gamma", False)):
+        changed = obs.clone()
+        changed[..., OBS_FIELDS.index(name)] += 0.5
+        assert torch.equal(policy._net(changed), logits) == same, name
+
+
+def test_linear_lr_schedule_falls_from_lr_to_lr_over_total_iters(tmp_path):
+    args = EASY + ["--set", "T=0.5", "--total-iters", "4", "--lr", "4e-3"]
+    linear = train(parse_args(args + ["--lr-schedule", "linear", "--out", str(tmp_path / "l")]))
+    constant = train(parse_args(args + ["--out", str(tmp_path / "c")]))
+    assert [r["lr"] for r in linear] == pytest.approx([4e-3, 3e-3, 2e-3, 1e-3], rel=1e-9)
+    assert [r["lr"] for r in constant] == pytest.approx([4e-3] * 4, rel=1e-12)
+    # both runs update at 4e-3 first, so they collect the same second batch; its update is
+    # the first at another rate
+    assert linear[1]["productivity"] == constant[1]["productivity"]
+    assert linear[1]["loss_after"] != constant[1]["loss_after"]
+
+
+def test_an_interrupted_linear_schedule_resumes_where_it_stopped(tmp_path, monkeypatch):
+    import train.mappo as mappo
+
+    args = EASY + ["--set", "T=1.0", "--total-iters", "4", "--checkpoint-every", "2",
+                   "--lr-schedule", "linear"]
+    whole = train(parse_args(args + ["--out", str(tmp_path / "a")]))
+    save = mappo._save
+
+    def save_then_stop(path, payload):  # Ctrl-C right after the checkpoint of iteration 2
+        save(path, payload)
+        if payload.get("iteration") == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(mappo, "_save", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        train(parse_args(args + ["--out", str(tmp_path / "b")]))
+    monkeypatch.setattr(mappo, "_save", save)
+    resumed = train(parse_args(args + ["--out", str(tmp_path / "b"), "--resume"]))
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]  # noqa: E731
+    assert strip(resumed) == strip(whole)
+    assert [r["lr"] for r in resumed] == pytest.approx([1e-3 * k for k in (3, 2.25, 1.5, 0.75)])
+    # more iterations would be another schedule, not the rest of this one
+    with pytest.raises(ValueError, match="total_iters: 4 -> 6"):
+        train(parse_args(args + ["--out", str(tmp_path / "b"), "--resume", "--total-iters", "6"]))
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--preset", "nope"], "invalid choice: 'nope'"),
     (["--set", "r_int=-3"], "r_int=-3 out of range"),
     (["--set", "r_int"], "--set takes FIELD=VALUE"),
     (["--preset", "cylinder10", "--reward-scale", "optimum"], "needs a well-mixed config"),
     (["--reward-scale", "share"], "invalid choice: 'share'"),
+    (["--lr-schedule", "cosine"], "invalid choice: 'cosine'"),
+    (["--actor-drop", "rate_memory"], "actor_drop=['rate_memory']: not observation columns "
+     "of this config; allowed: gamma, lost"),
 ])
 def test_training_config_errors_are_usage_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:

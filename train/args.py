@@ -13,6 +13,7 @@ from . import files
 OBS_SCALES = ("count", "log1p")
 CRITIC_INPUTS = ("mean", "concat", "agent")
 SELECTIONS = ("last", "best")
+LR_SCHEDULES = ("constant", "linear")
 ADVANTAGE_NORMS = ("batch", "swarm")
 
 
@@ -43,6 +44,11 @@ class Args:
     """frames (swarm-steps) per minibatch"""
     lr: float = 1e-3
     """Adam learning rate"""
+    lr_schedule: str = "constant"
+    """the learning rate over the run: "constant" --lr throughout, "linear" from --lr at the
+    first iteration down to --lr / total_iters at the last (torch's LinearLR, stepped once
+    an iteration), so that the last actor is one the updates have settled on rather than a
+    point of an oscillation"""
     gamma: float = 0.999
     """discount per step"""
     lmbda: float = 0.99
@@ -65,6 +71,11 @@ class Args:
     under --train-set r_int_range, a shortfall of 10% weighs as much at a low r_int as at
     a high one; well-mixed presets only. The log's productivity columns are then fractions
     of the optimum"""
+    actor_drop: list[str] = field(default_factory=list)
+    """observation columns the actor does not read, by name (repeatable; the time is never
+    read): e.g. rate_all, so that on a config with tau_memory the actor reads r_int only
+    from its memory of all meetings, as baselines.RegimeSwitching does. The critic reads
+    every column"""
     hidden: int = 64
     """units in each of the two hidden layers"""
     critic_input: str = "mean"
@@ -137,7 +148,8 @@ def decision_steps(args: Args, dt: float) -> int:
 # the values of options that older files do not record: what training did before they existed
 LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
                "action_mask": False, "select": "last", "advantage_norm": "batch",
-               "reward_scale": "none"}
+               "reward_scale": "none", "lr_schedule": "constant",
+               "actor_drop": []}
 
 
 def saved_args(saved: dict, path) -> Args:

@@ -38,9 +38,9 @@ from sacrifice_env.outputs import unwritable, write_atomic
 from sacrifice_env.torchrl_env import REWARD_SCALES, SacrificeEnv, check_reward_scale
 
 from . import files
-from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, OBS_SCALES, SELECTIONS, Args, decision_steps,
-                   saved_args)
-from .networks import build_modules
+from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, LR_SCHEDULES, OBS_SCALES, SELECTIONS, Args,
+                   decision_steps, saved_args)
+from .networks import actor_columns, build_modules
 
 # torchrl 0.14 registers the policy's transforms with the env unless told not to; 0.11 (the
 # version BenchMARL needs) has no such option and does not
@@ -63,13 +63,15 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         elif f.name == "eval_r_int":
             parser.add_argument(flag, type=float, nargs="+", default=None, metavar="R",
                                 help=_help(f.name))
-        elif f.name in ("set", "train_set"):
-            parser.add_argument(flag, action="append", default=None, metavar="FIELD=VALUE",
+        elif f.name in ("set", "train_set", "actor_drop"):
+            parser.add_argument(flag, action="append", default=None,
+                                metavar="FIELD" if f.name == "actor_drop" else "FIELD=VALUE",
                                 help=_help(f.name))
-        elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm", "reward_scale"):
+        elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm", "reward_scale",
+                        "lr_schedule"):
             choices = {"obs_scale": OBS_SCALES, "critic_input": CRITIC_INPUTS,
                        "select": SELECTIONS, "advantage_norm": ADVANTAGE_NORMS,
-                       "reward_scale": REWARD_SCALES}[f.name]
+                       "reward_scale": REWARD_SCALES, "lr_schedule": LR_SCHEDULES}[f.name]
             parser.add_argument(flag, choices=choices, default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         else:
@@ -108,6 +110,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     if args.eval_r_int and cfg.interactions == "spatial":
         parser.error("--eval-r-int applies to well-mixed presets: this config's robots meet "
                      "by line of sight, and no analytic optimum per r_int applies")
+    try:
+        actor_columns(cfg.obs_fields, args.actor_drop)
+    except ValueError as err:
+        parser.error(f"--actor-drop: {err}")
     if cfg.obs_fields != train_cfg.obs_fields:
         parser.error("--train-set: the training config's observations "
                      f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "
@@ -179,6 +185,10 @@ def train(args: Args) -> list[dict]:
                   terminated=("agents", "terminated"))
     loss.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    # stepped once an iteration: iteration k (from 1) updates at lr (1 - (k - 1) / total_iters)
+    schedule = (torch.optim.lr_scheduler.LinearLR(optim, start_factor=1.0, end_factor=0.0,
+                                                  total_iters=args.total_iters)
+                if args.lr_schedule == "linear" else None)
 
     start_iter, rows, best = 0, [], None
     ckpt_path = out / "checkpoint.pt"
@@ -191,6 +201,8 @@ def train(args: Args) -> list[dict]:
         files.load_into(loss, ckpt["loss"], ckpt_path, "the networks' state")
         try:
             optim.load_state_dict(ckpt["optim"])
+            if schedule is not None:
+                schedule.load_state_dict(ckpt["schedule"])
             start_iter, rows = int(ckpt["iteration"]), list(ckpt["log"])
         except (RuntimeError, KeyError, ValueError, TypeError) as err:
             first = (str(err).strip().splitlines() or [type(err).__name__])[0]
@@ -237,7 +249,7 @@ def train(args: Args) -> list[dict]:
         buffer.extend(batch.reshape(-1))
         loss_before = _batch_loss(loss, buffer)
         totals = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "entropy": 0.0}
-        n_updates = 0
+        n_updates, lr = 0, optim.param_groups[0]["lr"]
         for _ in range(args.epochs):
             for _ in range(max(1, frames // buffer.batch_size)):
                 values = loss(buffer.sample())
@@ -249,11 +261,13 @@ def train(args: Args) -> list[dict]:
                 for k in totals:
                     totals[k] += float(values[k].detach())
                 n_updates += 1
+        if schedule is not None:
+            schedule.step()
         collector.update_policy_weights_()
         train_seconds = time.perf_counter() - t0
         row = {"iteration": it + 1, "frames": (it + 1) * frames, "productivity": productivity,
                "steady_productivity": steady.mean().item() * n_decisions,
-               **{k: v / n_updates for k, v in totals.items()},
+               **{k: v / n_updates for k, v in totals.items()}, "lr": lr,
                "loss_before": loss_before, "loss_after": _batch_loss(loss, buffer),
                "collect_fps": frames / collect_seconds, "train_fps": frames * args.epochs
                / train_seconds, "seconds": collect_seconds + train_seconds}
@@ -272,6 +286,7 @@ def train(args: Args) -> list[dict]:
         done = it + 1 == args.total_iters
         if (it + 1) % args.checkpoint_every == 0 or done:
             _save(ckpt_path, {"loss": loss.state_dict(), "optim": optim.state_dict(),
+                              **({"schedule": schedule.state_dict()} if schedule else {}),
                               "env_rng": env._generator.get_state(),
                               "torch_rng": torch.get_rng_state(), "iteration": it + 1,
                               "log": rows, "best": best, "args": dataclasses.asdict(args)})
@@ -368,6 +383,9 @@ def _check_resumable(saved: dict, args: Args) -> None:
     old = saved_args(saved, Path(args.out) / "checkpoint.pt")
     changed = {k: (getattr(old, k), getattr(args, k)) for k in saved
                if k not in _RESUMABLE_CHANGES and getattr(args, k) != getattr(old, k)}
+    # a linear schedule is laid out over total_iters: more iterations would be a new schedule
+    if args.lr_schedule == "linear" and old.total_iters != args.total_iters:
+        changed["total_iters"] = (old.total_iters, args.total_iters)
     if changed:
         detail = ", ".join(f"{k}: {old!r} -> {new!r}" for k, (old, new) in changed.items())
         raise ValueError(f"--resume with arguments that differ from the checkpoint's ({detail})")

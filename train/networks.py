@@ -24,11 +24,17 @@ def rate_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
 RATE_COLUMNS = rate_columns()
 
 
-def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
+def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS, drop=()) -> list[int]:
     """The actor's inputs: everything but the time, so that the learned rule is stationary
     like every baseline's and does not depend on the episode length it was trained with
-    (a heterogeneous config's robot factors included)."""
-    return [i for i, name in enumerate(obs_fields) if name != "time_fraction"]
+    (a heterogeneous config's robot factors included), and but the columns named in
+    ``drop`` (``Args.actor_drop``)."""
+    unknown = sorted(set(drop) - set(obs_fields))
+    if unknown:
+        raise ValueError(f"actor_drop={unknown}: not observation columns of this config; "
+                         f"allowed: {', '.join(f for f in obs_fields if f != 'time_fraction')}")
+    return [i for i, name in enumerate(obs_fields)
+            if name != "time_fraction" and name not in drop]
 
 
 class SwarmMeanCritic(nn.Module):
@@ -89,7 +95,7 @@ def build_modules(N: int, args: Args, window: float = 1.0,
     observation scaling multiplies the rates by; ``obs_fields`` the config's observation
     columns (``SwarmConfig.obs_fields``)."""
     scale = rate_scale(args, window)
-    columns, obs_dim = actor_columns(obs_fields), len(obs_fields)
+    columns, obs_dim = actor_columns(obs_fields, args.actor_drop), len(obs_fields)
     rates = rate_columns(obs_fields)
     torch.manual_seed(args.seed)
     policy_mlp = MultiAgentMLP(
