@@ -257,7 +257,7 @@ def test_an_actor_that_drops_a_column_does_not_read_it(tmp_path):
         assert torch.equal(policy._net(changed), logits) == same, name
 
 
-def test_linear_lr_schedule_falls_from_lr_to_lr_over_total_iters(tmp_path):
+def test_a_linear_lr_schedule_falls_by_lr_over_total_iters_an_iteration(tmp_path):
     args = EASY + ["--set", "T=0.5", "--total-iters", "4", "--lr", "4e-3"]
     linear = train(parse_args(args + ["--lr-schedule", "linear", "--out", str(tmp_path / "l")]))
     constant = train(parse_args(args + ["--out", str(tmp_path / "c")]))
@@ -304,6 +304,8 @@ def test_an_interrupted_linear_schedule_resumes_where_it_stopped(tmp_path, monke
     (["--lr-schedule", "cosine"], "invalid choice: 'cosine'"),
     (["--actor-drop", "rate_memory"], "actor_drop=['rate_memory']: not observation columns "
      "of this config; allowed: gamma, lost"),
+    ([f"--actor-drop={name}" for name in OBS_FIELDS], "names every column the actor could "
+     "read (gamma, lost, mode_DR"),
 ])
 def test_training_config_errors_are_usage_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -27,14 +27,19 @@ RATE_COLUMNS = rate_columns()
 def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS, drop=()) -> list[int]:
     """The actor's inputs: everything but the time, so that the learned rule is stationary
     like every baseline's and does not depend on the episode length it was trained with
-    (a heterogeneous config's robot factors included), and but the columns named in
+    (a heterogeneous config's robot factors included), and none of the columns named in
     ``drop`` (``Args.actor_drop``)."""
+    allowed = ", ".join(f for f in obs_fields if f != "time_fraction")
     unknown = sorted(set(drop) - set(obs_fields))
     if unknown:
         raise ValueError(f"actor_drop={unknown}: not observation columns of this config; "
-                         f"allowed: {', '.join(f for f in obs_fields if f != 'time_fraction')}")
-    return [i for i, name in enumerate(obs_fields)
-            if name != "time_fraction" and name not in drop]
+                         f"allowed: {allowed}")
+    columns = [i for i, name in enumerate(obs_fields)
+               if name != "time_fraction" and name not in drop]
+    if not columns:
+        raise ValueError(f"actor_drop names every column the actor could read ({allowed}): "
+                         "keep at least one")
+    return columns
 
 
 class SwarmMeanCritic(nn.Module):
