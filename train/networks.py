@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -24,7 +25,8 @@ def rate_columns(obs_fields: tuple[str, ...] = OBS_FIELDS) -> list[int]:
 RATE_COLUMNS = rate_columns()
 
 
-def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS, drop=()) -> list[int]:
+def actor_columns(obs_fields: tuple[str, ...] = OBS_FIELDS,
+                  drop: Sequence[str] = ()) -> list[int]:
     """The actor's inputs: everything but the time, so that the learned rule is stationary
     like every baseline's and does not depend on the episode length it was trained with
     (a heterogeneous config's robot factors included), and none of the columns named in
