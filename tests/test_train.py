@@ -610,3 +610,34 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
         assert args.num_envs * round(T / args.decision_every) == 16_000, (algo, preset)
     general = parsed("mappo", "meanfield", sweep.GENERAL)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
+
+
+def test_ippo_takes_ten_times_the_entropy_bonus_exactly_where_the_optimum_switches_individually(
+        tmp_path):
+    from sacrifice_env.analytic import analytic_optimum
+    from train import sweep
+    from train.args import Args
+
+    def entropy(algo, preset, r_int):
+        argv = ["--preset", preset, "--out", str(tmp_path), *sweep.settings(algo, preset, r_int)]
+        return parse_args(argv).entropy
+
+    seen = set()
+    for preset, grid in sweep.R_INT.items():
+        for r_int in grid:
+            cfg = make_config(preset, r_int=r_int)
+            # the regime from eqs. 1-3 and 6 directly: individual switching beats the best pool
+            optimum = analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
+            individual = optimum.by_strategy["individual"] >= optimum.productivity * (1 - 1e-12)
+            seen.add(bool(individual))
+            assert entropy("ippo", preset, r_int) == (
+                10 * Args.entropy if individual else Args.entropy), (preset, r_int)
+            assert entropy("mappo", preset, r_int) == Args.entropy, (preset, r_int)
+    assert seen == {True, False}  # the grids span the crossover, so both branches are taken
+    # the crossover of meanfield (Fig. 4) lies between 0.7 and 1
+    assert entropy("ippo", "meanfield", 0.7) == 0.01 and entropy("ippo", "meanfield", 1.0) == 0.001
+    assert entropy("ippo", "paper_abm", 3.0) == 0.01
+    # the individual-reward runs of the dilemma keep the shared bonus
+    individual = parse_args(["--preset", "meanfield", "--out", str(tmp_path), *sweep.settings(
+        "ippo", "meanfield", 0.3, sweep.INDIVIDUAL), "--no-mappo"])
+    assert individual.entropy == Args.entropy

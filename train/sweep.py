@@ -94,6 +94,25 @@ GENERALIST_OBS = {
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
 
+# IPPO's entropy bonus by the regime of the point (issue #11): ten times the shared one
+# (0.01 against train.mappo's 0.001) where the analytic optimum of the point is individual
+# switching (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3). At 0.001 single
+# seeds there kept a pool of PLs where none is best (0.751 of the optimum at meanfield 0.5,
+# 0.636 at paper_abm 3); at 0.01 they switch individually. Where the optimum is a pool the
+# bonus stays at 0.001: there ten times the bonus took a seed at meanfield 1 from its pool
+# to individual switching (0.98 -> 0.78 of the optimum), README "Recipe".
+IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
+
+
+def optimum_strategy(preset: str, r_int: float) -> str:
+    """The family of the analytic optimum at a point of the sweep (``Optimum.strategy``)."""
+    from sacrifice_env import analytic
+    from sacrifice_env.config import make_config
+
+    cfg = make_config(preset, r_int=r_int)
+    return str(analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p).strategy)
+
+
 # The spatial preset of paper section 6.2 (no r_int: its robots meet by line of sight),
 # MAPPO only, its policies in results/policies/cylinder10/: the same recipe, whole 200 s
 # episodes and a decision every tau_p / 50 = 0.4 s, 32 swarms x 500 decisions an iteration.
@@ -153,7 +172,10 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST_OBS[preset]]
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
-    return [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
+    flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
+    if algo == "ippo" and preset in R_INT and optimum_strategy(preset, r_int) == "individual":
+        flags += IPPO_INDIVIDUAL_ENTROPY
+    return flags
 
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
