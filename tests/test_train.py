@@ -612,7 +612,7 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
 
 
-def test_ippo_takes_ten_times_the_entropy_bonus_exactly_where_the_optimum_switches_individually(
+def test_ippo_takes_ten_times_the_entropy_bonus_on_meanfield_where_the_optimum_is_individual(
         tmp_path):
     from sacrifice_env.analytic import analytic_optimum
     from train import sweep
@@ -630,13 +630,15 @@ def test_ippo_takes_ten_times_the_entropy_bonus_exactly_where_the_optimum_switch
             optimum = analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
             individual = optimum.by_strategy["individual"] >= optimum.productivity * (1 - 1e-12)
             seen.add(bool(individual))
+            raised = individual and preset in sweep.IPPO_ENTROPY_PRESETS
             assert entropy("ippo", preset, r_int) == (
-                10 * Args.entropy if individual else Args.entropy), (preset, r_int)
+                10 * Args.entropy if raised else Args.entropy), (preset, r_int)
             assert entropy("mappo", preset, r_int) == Args.entropy, (preset, r_int)
     assert seen == {True, False}  # the grids span the crossover, so both branches are taken
     # the crossover of meanfield (Fig. 4) lies between 0.7 and 1
     assert entropy("ippo", "meanfield", 0.7) == 0.01 and entropy("ippo", "meanfield", 1.0) == 0.001
-    assert entropy("ippo", "paper_abm", 3.0) == 0.01
+    # paper_abm's individual-switching points keep the shared bonus (one seed each, split)
+    assert entropy("ippo", "paper_abm", 3.0) == Args.entropy
     # the individual-reward runs of the dilemma keep the shared bonus
     individual = parse_args(["--preset", "meanfield", "--out", str(tmp_path), *sweep.settings(
         "ippo", "meanfield", 0.3, sweep.INDIVIDUAL), "--no-mappo"])

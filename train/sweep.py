@@ -94,13 +94,16 @@ GENERALIST_OBS = {
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
 
-# IPPO's entropy bonus by the regime of the point (issue #11): ten times the shared one
-# (0.01 against train.mappo's 0.001) where the analytic optimum of the point is individual
-# switching (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3). At 0.001 single
-# seeds there kept a pool of PLs where none is best (0.751 of the optimum at meanfield 0.5,
-# 0.636 at paper_abm 3); at 0.01 they switch individually. Where the optimum is a pool the
-# bonus stays at 0.001: there ten times the bonus took a seed at meanfield 1 from its pool
-# to individual switching (0.98 -> 0.78 of the optimum), README "Recipe".
+# IPPO's entropy bonus by the regime of the point (issue #11): on meanfield, ten times the
+# shared one (0.01 against train.mappo's 0.001) where the point's analytic optimum is
+# individual switching (eqs. 1-3 and 6: r_int 0.01-0.7). At 0.001 single seeds there kept a
+# pool of PLs where none is best (0.751 of the optimum at r_int 0.5); at 0.01 they switch
+# individually. Where the optimum is a pool the bonus stays at 0.001: there ten times the
+# bonus took a seed at r_int 1 from its pool to individual switching (0.98 -> 0.78 of the
+# optimum), README "Recipe". paper_abm keeps 0.001 for now: one seed at each of its two
+# individual-switching points gave opposite signs (0.636 -> 0.918 at r_int 3, 0.953 -> 0.930
+# at 1), which does not yet justify retraining its six runs.
+IPPO_ENTROPY_PRESETS = ("meanfield",)
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 
@@ -173,7 +176,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
-    if algo == "ippo" and preset in R_INT and optimum_strategy(preset, r_int) == "individual":
+    if (algo == "ippo" and preset in IPPO_ENTROPY_PRESETS
+            and optimum_strategy(preset, r_int) == "individual"):
         flags += IPPO_INDIVIDUAL_ENTROPY
     return flags
 
