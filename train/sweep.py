@@ -97,10 +97,10 @@ GENERALIST_OBS = {
 # IPPO's entropy bonus by the regime of the point (issue #11): on meanfield, ten times the
 # shared one (0.01 against train.mappo's 0.001) where the point's analytic optimum is
 # individual switching (eqs. 1-3 and 6: r_int 0.01-0.7). At 0.001 single seeds there kept a
-# pool of PLs where none is best (0.751 of the optimum at r_int 0.5); at 0.01 they switch
-# individually. Where the optimum is a pool the bonus stays at 0.001: there ten times the
-# bonus took a seed at r_int 1 from its pool to individual switching (0.98 -> 0.78 of the
-# optimum), README "Recipe". paper_abm keeps 0.001 for now: one seed at each of its two
+# pool of PLs where none is best (0.751 of the optimum at r_int 0.5); at 0.01 the three
+# seeds of every such point reach 0.94-0.98. Where the optimum is a pool the bonus stays at
+# 0.001: there ten times the bonus took a seed at r_int 1 from its pool to individual
+# switching (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe. paper_abm keeps 0.001 for now: one seed at each of its two
 # individual-switching points gave opposite signs (0.636 -> 0.918 at r_int 3, 0.953 -> 0.930
 # at 1), which does not yet justify retraining its six runs.
 IPPO_ENTROPY_PRESETS = ("meanfield",)
