@@ -100,9 +100,10 @@ GENERALIST_OBS = {
 # pool of PLs where none is best (0.751 of the optimum at r_int 0.5); at 0.01 the three
 # seeds of every such point reach 0.94-0.98. Where the optimum is a pool the bonus stays at
 # 0.001: there ten times the bonus took a seed at r_int 1 from its pool to individual
-# switching (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe. paper_abm keeps 0.001 for now: one seed at each of its two
-# individual-switching points gave opposite signs (0.636 -> 0.918 at r_int 3, 0.953 -> 0.930
-# at 1), which does not yet justify retraining its six runs.
+# switching (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
+# paper_abm keeps 0.001 for now: probe runs with the bonus pool 0.923 of the mean-field
+# optimum at r_int 1 against 0.930 (three seeds), and at 3 one seed went 0.636 -> 0.918
+# (its other two not yet run).
 IPPO_ENTROPY_PRESETS = ("meanfield",)
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
