@@ -102,8 +102,8 @@ GENERALIST_OBS = {
 # 0.001: there ten times the bonus took a seed at r_int 1 from its pool to individual
 # switching (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
 # paper_abm keeps 0.001 for now: probe runs with the bonus pool 0.923 of the mean-field
-# optimum at r_int 1 against 0.930 (three seeds), and at 3 one seed went 0.636 -> 0.918
-# (its other two not yet run).
+# optimum at r_int 1 against 0.930 and 0.923 at 3 against 0.829 (three seeds each), a net
+# gain not yet adopted: its six runs and tables have not been rebuilt.
 IPPO_ENTROPY_PRESETS = ("meanfield",)
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
