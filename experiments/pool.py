@@ -42,15 +42,10 @@ CURVES = {"meanfield": "eq. 2", "paper_abm": "simulated fixed"}
 
 def pool_points() -> tuple[tuple[str, float], ...]:
     """The sweep's (preset, r_int) whose analytic optimum is a fixed pool."""
-    from train.sweep import R_INT
+    from train.sweep import R_INT, optimum_strategy
 
-    out = []
-    for preset in PRESETS:
-        for r_int in R_INT[preset]:
-            cfg = make_config(preset, r_int=r_int)
-            if analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p).strategy == "fixed":
-                out.append((preset, r_int))
-    return tuple(out)
+    return tuple((preset, r_int) for preset in PRESETS for r_int in R_INT[preset]
+                 if optimum_strategy(preset, r_int) == "fixed")
 
 
 def fixed_curve(cfg) -> np.ndarray:

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import torch
 
+from sacrifice_env import analytic
+from sacrifice_env.config import make_config
 from sacrifice_env.outputs import write_atomic
 from sacrifice_env.points import report
 from sacrifice_env.points import run as run_points
@@ -110,9 +112,6 @@ IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 def optimum_strategy(preset: str, r_int: float) -> str:
     """The family of the analytic optimum at a point of the sweep (``Optimum.strategy``)."""
-    from sacrifice_env import analytic
-    from sacrifice_env.config import make_config
-
     cfg = make_config(preset, r_int=r_int)
     return str(analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p).strategy)
 
