@@ -637,8 +637,9 @@ def test_ippo_takes_ten_times_the_entropy_bonus_on_meanfield_where_the_optimum_i
     assert seen == {True, False}  # the grids span the crossover, so both branches are taken
     # the crossover of meanfield (Fig. 4) lies between 0.7 and 1
     assert entropy("ippo", "meanfield", 0.7) == 0.01 and entropy("ippo", "meanfield", 1.0) == 0.001
-    # paper_abm's individual-switching points keep the shared bonus (one seed each, split)
-    assert entropy("ippo", "paper_abm", 3.0) == Args.entropy
+    # paper_abm's individual-switching points take it too, and its pool points do not
+    assert entropy("ippo", "paper_abm", 3.0) == 10 * Args.entropy
+    assert entropy("ippo", "paper_abm", 10.0) == Args.entropy
     # the individual-reward runs of the dilemma keep the shared bonus
     individual = parse_args(["--preset", "meanfield", "--out", str(tmp_path), *sweep.settings(
         "ippo", "meanfield", 0.3, sweep.INDIVIDUAL), "--no-mappo"])

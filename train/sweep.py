@@ -96,17 +96,17 @@ GENERALIST_OBS = {
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
 
-# IPPO's entropy bonus by the regime of the point (issue #11): on meanfield, ten times the
-# shared one (0.01 against train.mappo's 0.001) where the point's analytic optimum is
-# individual switching (eqs. 1-3 and 6: r_int 0.01-0.7). At 0.001 single seeds there kept a
-# pool of PLs where none is best (0.751 of the optimum at r_int 0.5); at 0.01 the three
-# seeds of every such point reach 0.94-0.98. Where the optimum is a pool the bonus stays at
-# 0.001: there ten times the bonus took a seed at r_int 1 from its pool to individual
-# switching (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
-# paper_abm keeps 0.001 for now: probe runs with the bonus pool 0.923 of the mean-field
-# optimum at r_int 1 against 0.930 and 0.923 at 3 against 0.829 (three seeds each), a net
-# gain not yet adopted: its six runs and tables have not been rebuilt.
-IPPO_ENTROPY_PRESETS = ("meanfield",)
+# IPPO's entropy bonus by the regime of the point (issue #11): ten times the shared one
+# (0.01 against train.mappo's 0.001) where the point's analytic optimum is individual
+# switching (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3). On meanfield at
+# 0.001 single seeds kept a pool of PLs where none is best (0.751 of the optimum at r_int
+# 0.5); at 0.01 the three seeds of every such point reach 0.94-0.98. On paper_abm probe runs
+# with the bonus pooled 0.923 of the mean-field optimum at r_int 1 against 0.930 and 0.923
+# at 3 against 0.829 (three seeds each, 128 runs of seed 1001): at 3 the shared bonus left
+# seed 1 in a pool (0.636). Where the optimum is a pool the bonus stays at 0.001: there ten
+# times the bonus took a seed at meanfield r_int 1 from its pool to individual switching
+# (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
+IPPO_ENTROPY_PRESETS = ("meanfield", "paper_abm")
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 
