@@ -612,7 +612,7 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
 
 
-def test_ippo_takes_ten_times_the_entropy_bonus_on_meanfield_where_the_optimum_is_individual(
+def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
         tmp_path):
     from sacrifice_env.analytic import analytic_optimum
     from train import sweep

@@ -100,10 +100,10 @@ GENERALIST_OBS = {
 # (0.01 against train.mappo's 0.001) where the point's analytic optimum is individual
 # switching (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3). On meanfield at
 # 0.001 single seeds kept a pool of PLs where none is best (0.751 of the optimum at r_int
-# 0.5); at 0.01 the three seeds of every such point reach 0.94-0.98. On paper_abm probe runs
-# with the bonus pooled 0.923 of the mean-field optimum at r_int 1 against 0.930 and 0.923
-# at 3 against 0.829 (three seeds each, 128 runs of seed 1001): at 3 the shared bonus left
-# seed 1 in a pool (0.636). Where the optimum is a pool the bonus stays at 0.001: there ten
+# 0.5); at 0.01 the three seeds of every such point reach 0.94-0.98. On paper_abm the
+# three seeds pool 0.922 of the mean-field optimum at r_int 1 against 0.930 with 0.001, and
+# 0.921 at 3 against 0.830, where the shared bonus left seed 1 in a pool (0.634; the
+# learned tables, seed 7). Where the optimum is a pool the bonus stays at 0.001: there ten
 # times the bonus took a seed at meanfield r_int 1 from its pool to individual switching
 # (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
 IPPO_ENTROPY_PRESETS = ("meanfield", "paper_abm")
