@@ -630,9 +630,8 @@ def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
             optimum = analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
             individual = optimum.by_strategy["individual"] >= optimum.productivity * (1 - 1e-12)
             seen.add(bool(individual))
-            raised = individual and preset in sweep.IPPO_ENTROPY_PRESETS
             assert entropy("ippo", preset, r_int) == (
-                10 * Args.entropy if raised else Args.entropy), (preset, r_int)
+                10 * Args.entropy if individual else Args.entropy), (preset, r_int)
             assert entropy("mappo", preset, r_int) == Args.entropy, (preset, r_int)
     assert seen == {True, False}  # the grids span the crossover, so both branches are taken
     # the crossover of meanfield (Fig. 4) lies between 0.7 and 1

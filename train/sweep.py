@@ -106,7 +106,6 @@ GENERALIST_OBS = {
 # learned tables, seed 7). Where the optimum is a pool the bonus stays at 0.001: there ten
 # times the bonus took a seed at meanfield r_int 1 from its pool to individual switching
 # (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
-IPPO_ENTROPY_PRESETS = ("meanfield", "paper_abm")
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 
@@ -176,8 +175,7 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
-    if (algo == "ippo" and preset in IPPO_ENTROPY_PRESETS
-            and optimum_strategy(preset, r_int) == "individual"):
+    if algo == "ippo" and preset in R_INT and optimum_strategy(preset, r_int) == "individual":
         flags += IPPO_INDIVIDUAL_ENTROPY
     return flags
 
