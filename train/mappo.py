@@ -246,8 +246,13 @@ def train(args: Args) -> list[dict]:
         if args.advantage_norm == "swarm":
             batch["advantage"] = _standardise_per_swarm(batch["advantage"])
         buffer.empty()
-        buffer.extend(batch.reshape(-1))
-        loss_before = _batch_loss(loss, buffer)
+        flat = batch.reshape(-1)
+        buffer.extend(flat)
+        # the loss before and after the update on one minibatch's worth of the batch, every
+        # k-th frame (all swarms, the whole episode): on the whole batch the two passes
+        # took 2.4-3 s of an IPPO iteration of 17-22 s on paper_abm (bench/train_cost.py)
+        probe = flat[::max(1, frames // buffer.batch_size)].clone()
+        loss_before = _probe_loss(loss, probe)
         totals = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "entropy": 0.0}
         n_updates, lr = 0, optim.param_groups[0]["lr"]
         for _ in range(args.epochs):
@@ -268,7 +273,7 @@ def train(args: Args) -> list[dict]:
         row = {"iteration": it + 1, "frames": (it + 1) * frames, "productivity": productivity,
                "steady_productivity": steady.mean().item() * n_decisions,
                **{k: v / n_updates for k, v in totals.items()}, "lr": lr,
-               "loss_before": loss_before, "loss_after": _batch_loss(loss, buffer),
+               "loss_before": loss_before, "loss_after": _probe_loss(loss, probe),
                "collect_fps": frames / collect_seconds, "train_fps": frames * args.epochs
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
@@ -391,11 +396,11 @@ def _check_resumable(saved: dict, args: Args) -> None:
         raise ValueError(f"--resume with arguments that differ from the checkpoint's ({detail})")
 
 
-def _batch_loss(loss: ClipPPOLoss, buffer: ReplayBuffer) -> float:
-    """The PPO loss over the whole batch, without updating anything: the training loop
-    should lower it on the batch it trains on."""
+def _probe_loss(loss: ClipPPOLoss, frames) -> float:
+    """The PPO loss on ``frames`` (a sample of the batch), without updating anything: the
+    training loop should lower it on the batch it trains on."""
     with torch.no_grad():
-        values = loss(buffer[:])
+        values = loss(frames)
     return float(values["loss_objective"] + values["loss_critic"] + values["loss_entropy"])
 
 
