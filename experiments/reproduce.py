@@ -505,7 +505,10 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
                      f"{float(r['analytic_to_optimum']):.3f} | {ratio} |")
     lines += [""] + certified_section(out)
     from .learned import readme_section
+    from .scorecard import readme_section as scorecard_section
 
+    score = scorecard_section(out)  # empty until learned tables exist
+    lines += [""] + score if score else []
     lines += [""] + readme_section(out)
     from .hardware import readme_section as hardware_section
 
