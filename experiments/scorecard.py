@@ -172,4 +172,4 @@ def readme_section(out: Path) -> list[str]:
         met = (table is not None and table.met and (heldup is None or (held is not None and held.met)))
         lines.append(f"| {text} | {_cell(table, measure)} | {_cell(held, measure)} | "
                      f"{'yes' if met else 'no'} |")
-    return lines + [""]
+    return lines
