@@ -396,11 +396,11 @@ def _check_resumable(saved: dict, args: Args) -> None:
         raise ValueError(f"--resume with arguments that differ from the checkpoint's ({detail})")
 
 
-def _probe_loss(loss: ClipPPOLoss, frames) -> float:
-    """The PPO loss on ``frames`` (a sample of the batch), without updating anything: the
-    training loop should lower it on the batch it trains on."""
+def _probe_loss(loss: ClipPPOLoss, sample) -> float:
+    """The PPO loss on ``sample`` (frames of the batch, a tensordict), without updating
+    anything: the training loop should lower it on the batch it trains on."""
     with torch.no_grad():
-        values = loss(frames)
+        values = loss(sample)
     return float(values["loss_objective"] + values["loss_critic"] + values["loss_entropy"])
 
 
