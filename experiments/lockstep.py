@@ -21,6 +21,11 @@ window of 1,000 s holds about 74 cycles, so the phase moves the mean by well und
 fixed configurations (0.06 and 0.15 in the tables, against about 0.25 for the others) and
 the generalist (0.6 of the best baseline there) are left out. The figure draws each policy's
 productive fraction over time and its steady productivity against the episode length.
+
+Each row also has the mean over the whole episode, the paper's measure (Fig. 5) and the
+one the training reward sums: from the all-DR start the first half of a 200 s episode
+holds the lockstep's first, in-phase cycles, which a random delay gives up, so by that
+measure the ranking can differ from the steady window's.
 """
 
 from __future__ import annotations
@@ -107,20 +112,25 @@ def point(r_int: float, policies: Path, runs: int = RUNS, search_cache: str | No
         for cfg in (short, long):
             results = [evaluate(p, cfg, runs, seed=EVAL_SEED) for p in members]
             pooled = Summary.of(np.concatenate([r.steady for r in results]))
+            whole = Summary.of(np.concatenate([r.episode for r in results]))
             occupancy = np.mean([r.steady_occupancy for r in results], axis=0)
             rows.append({"r_int": r_int, "policy": name, "T": cfg.T,
                          "steady_mean": pooled.mean, "steady_ci95": pooled.ci95,
+                         "episode_mean": whole.mean, "episode_ci95": whole.ci95,
                          "runs": sum(r.runs for r in results), "training_seeds": " ".join(seeds),
                          "seed_means": " ".join(f"{r.steady.mean():.4f}" for r in results),
                          "pl_share": float(occupancy[AgentState.PL]),
                          "lost_share": float(occupancy[AgentState.DR_Lost])})
         series[name] = np.mean([r.nl_fraction for r in results], axis=0)
-    best = {}  # the best baseline at each episode length, the tables' reference
-    for row in rows:
-        if row["policy"] in BASELINES and row["policy"] != GRID_ROW:
-            best[row["T"]] = max(best.get(row["T"], 0.0), row["steady_mean"])
-    for row in rows:
-        row["to_best_baseline"] = row["steady_mean"] / best[row["T"]]
+    # the best baseline at each episode length, the tables' reference, by either measure
+    for measure, column in (("steady_mean", "to_best_baseline"),
+                            ("episode_mean", "episode_to_best_baseline")):
+        best = {}
+        for row in rows:
+            if row["policy"] in BASELINES and row["policy"] != GRID_ROW:
+                best[row["T"]] = max(best.get(row["T"], 0.0), row[measure])
+        for row in rows:
+            row[column] = row[measure] / best[row["T"]]
     return rows, series
 
 
@@ -143,8 +153,9 @@ def lockstep(out: Path, policies: Path | None = None, runs: int = RUNS,
     prov = (f"sacrifice reproduce (the swarm in lockstep): preset {PRESET}, r_int in "
             f"{list(points)}{', fields ' + repr(fields) if fields else ''}, T = {cfg.T:g} s "
             f"(the learned tables') and {long_T:g} s, {runs} runs per policy or training seed, "
-            f"seed {EVAL_SEED}, the paper's start, steady state = last half; to_best_baseline: "
-            f"against the best of individual, adaptive and feedback at the same T; policies "
+            f"seed {EVAL_SEED}, the paper's start, steady state = last half, episode = the "
+            f"whole episode; to_best_baseline (steady) and episode_to_best_baseline: against "
+            f"the best of individual, adaptive and feedback at the same T; policies "
             f"from {policies}; commit {commit()}")
     write_atomic(out / "lockstep.csv", csv_text(rows, prov))
     _figure(out, points, [s for _, s in values], cfg)
@@ -206,12 +217,14 @@ def readme_section(out: Path) -> list[str]:
         + " s and T = ".join(f"{t:g}" for t in lengths) + " s (steady state: the last "
         f"half), {runs} runs per policy or training seed, seed {EVAL_SEED}, seeds pooled; "
         "\"/ best\" is against the best of individual switching, the adaptive rule and the "
-        "feedback rule at the same T; PL and lost are shares of robot-steps over the longer "
-        "episode's steady state.",
+        "feedback rule at the same T; \"whole\" is the mean over the whole episode of "
+        f"T = {lengths[0]:g} s, the paper's measure (Fig. 5) and what the training reward "
+        "sums, against the best baseline by that measure; PL and lost are shares of "
+        "robot-steps over the longer episode's steady state.",
         "",
         "| r_int | policy | " + " | ".join(f"T = {t:g} s | / best" for t in lengths)
-        + " | PL | lost |",
-        "|---|---|" + "---|---|" * len(lengths) + "---|---|",
+        + f" | whole, T = {lengths[0]:g} s | / best | PL | lost |",
+        "|---|---|" + "---|---|" * (len(lengths) + 1) + "---|---|",
     ]
     keyed = {(float(r["r_int"]), r["policy"], float(r["T"])): r for r in rows}
     for r_int in sorted({float(r["r_int"]) for r in rows}):
@@ -221,7 +234,9 @@ def readme_section(out: Path) -> list[str]:
             cells = [keyed[(r_int, name, t)] for t in lengths]
             text = " | ".join(f"{float(c['steady_mean']):.4f} ± {float(c['steady_ci95']):.4f} | "
                               f"{float(c['to_best_baseline']):.3f}" for c in cells)
-            last = cells[-1]
-            lines.append(f"| {r_int:g} | {name} | {text} | {float(last['pl_share']):.4f} | "
-                         f"{float(last['lost_share']):.4f} |")
+            first, last = cells[0], cells[-1]
+            whole = (f"{float(first['episode_mean']):.4f} ± {float(first['episode_ci95']):.4f}"
+                     f" | {float(first['episode_to_best_baseline']):.3f}")
+            lines.append(f"| {r_int:g} | {name} | {text} | {whole} | "
+                         f"{float(last['pl_share']):.4f} | {float(last['lost_share']):.4f} |")
     return lines

@@ -66,14 +66,19 @@ def test_the_lockstep_step_compares_both_lengths_against_the_best_baseline(tmp_p
     assert [r["T"] for r in rows] == [40.0, 80.0] * len(names)
     for T in (40.0, 80.0):
         here = {r["policy"]: r for r in rows if r["T"] == T}
-        best = max(here[n]["steady_mean"] for n in ("individual", "adaptive", "feedback"))
-        for r in here.values():
-            assert r["to_best_baseline"] == pytest.approx(r["steady_mean"] / best)
+        for measure, column in (("steady_mean", "to_best_baseline"),
+                                ("episode_mean", "episode_to_best_baseline")):
+            best = max(here[n][measure] for n in ("individual", "adaptive", "feedback"))
+            for r in here.values():
+                assert r[column] == pytest.approx(r[measure] / best)
         assert here["mappo"]["training_seeds"] == "2" and here["mappo"]["runs"] == 2
+    # individual switching in lockstep: every run alike, so no spread by either measure
+    indiv = next(r for r in rows if r["policy"] == "individual" and r["T"] == 40.0)
+    assert indiv["episode_ci95"] == 0.0 and indiv["steady_ci95"] == 0.0
     assert (tmp_path / "lockstep.csv").exists() and (tmp_path / "lockstep.png").exists()
     section = lockstep.readme_section(tmp_path)
     assert sum(line.startswith("| 3 |") for line in section) == len(names)
-    assert "T = 40 s | / best | T = 80 s | / best" in "\n".join(section)
+    assert "T = 40 s | / best | T = 80 s | / best | whole, T = 40 s | / best" in "\n".join(section)
 
 
 def test_the_lockstep_points_are_the_sweeps_paper_abm_points_below_the_crossover():
