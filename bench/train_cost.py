@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/train_cost.py [--algo ippo] [--preset meanfield] [--r-int 0.5]
                                          [--iters 4] [--threads 1 2] [--rounds 2]
+                                         [--against /tmp/old]
 
 Runs the first ``--iters`` iterations of one point of ``train.sweep`` (its recipe, seed 0,
 one evaluation at the end) in a fresh process per (thread count, round), the thread
@@ -13,6 +14,11 @@ of the recipe: its iterations times an iteration, its evaluations, and the once.
 first iteration of each process is left out of the medians (it warms up the allocator
 and the caches).
 Nothing else should run meanwhile: the figures are for the machine as it is.
+
+``--against TREE`` (another checkout, e.g. ``git worktree add /tmp/old <revision>``) runs
+that tree's trainer beside this one's in every round, the two in alternating order, and
+adds the median over rounds of each round's ratio this tree / the other, per thread count:
+what a claim that a change made training faster should rest on.
 
 The projection is a lower bound. Measured on IPPO meanfield r_int = 0.5 (seed 0), it
 said 661 s on one thread and 526 s on two where the whole runs took 824 s and 613 s: the
@@ -79,12 +85,13 @@ def recipe(algo: str, preset: str, r_int: float) -> tuple[int, int]:
     return args.total_iters, evals
 
 
-def one_run(algo: str, preset: str, r_int: float, iters: int, threads: int) -> dict:
+def one_run(algo: str, preset: str, r_int: float, iters: int, threads: int,
+            tree: Path = HERE) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        code = CHILD.format(here=str(HERE), threads=threads, algo=algo, preset=preset,
+        code = CHILD.format(here=str(tree), threads=threads, algo=algo, preset=preset,
                             r_int=r_int, out=str(Path(tmp) / "run"), iters=iters)
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-        out = subprocess.run([sys.executable, "-c", code], cwd=HERE, env=env, check=True,
+        out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, check=True,
                              capture_output=True, text=True).stdout
     result = json.loads(out.strip().splitlines()[-1])
     rows = result["rows"]
@@ -102,36 +109,61 @@ def main(argv=None) -> int:
     parser.add_argument("--iters", type=int, default=4, help="iterations per process (>= 2)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--against", type=Path, default=None, metavar="TREE",
+                        help="another checkout to run beside this one in every round")
     args = parser.parse_args(argv)
     if args.iters < 2:
         parser.error(f"--iters {args.iters} out of range: must be >= 2 (the first is warm-up)")
     if args.rounds < 1 or any(t < 1 for t in args.threads):
         parser.error("--rounds and every --threads must be >= 1")
+    if args.against is not None and not (args.against / "train" / "mappo.py").exists():
+        parser.error(f"--against {args.against}: no train/mappo.py there")
     total_iters, evals = recipe(args.algo, args.preset, args.r_int)
     print(f"{args.algo} {args.preset} r_int={args.r_int:g}: recipe of {total_iters} "
           f"iterations and {evals} evaluations; {args.iters} iterations x {args.rounds} "
           f"rounds per thread count; {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores")
-    runs = {t: [] for t in args.threads}
+    trees = [("this", HERE)] + ([("other", args.against.resolve())] if args.against else [])
+    jobs = [(name, tree, t) for t in args.threads for name, tree in trees]
+    runs = {(name, t): [] for name, _, t in jobs}
     for k in range(args.rounds):
-        order = args.threads if k % 2 == 0 else args.threads[::-1]
-        for t in order:
+        for name, tree, t in jobs if k % 2 == 0 else jobs[::-1]:
             start = time.perf_counter()
-            runs[t].append(one_run(args.algo, args.preset, args.r_int, args.iters, t))
-            print(f"  round {k + 1}, {t} thread(s): {time.perf_counter() - start:.0f} s",
+            runs[(name, t)].append(one_run(args.algo, args.preset, args.r_int, args.iters, t,
+                                           tree))
+            label = f" {name} tree," if args.against else ""
+            print(f"  round {k + 1},{label} {t} thread(s): {time.perf_counter() - start:.0f} s",
                   flush=True)
-    print(f"{'threads':>7} {'collect s/it':>12} {'update s/it':>12} {'eval s':>8} "
-          f"{'once s':>8} {'whole run s':>12}")
-    for t, results in runs.items():
+
+    def summary(results: list[dict]) -> dict:
         collect = statistics.median(c for r in results for c in r["collect"])
         update = statistics.median(u for r in results for u in r["update"])
         evaluation = statistics.median(r["eval"] for r in results)
         once = statistics.median(r["once"] for r in results)
-        whole = total_iters * (collect + update) + evals * evaluation + once
-        print(f"{t:>7} {collect:>12.2f} {update:>12.2f} {evaluation:>8.1f} {once:>8.1f} "
-              f"{whole:>12.0f}")
+        return {"collect": collect, "update": update, "eval": evaluation, "once": once,
+                "whole": total_iters * (collect + update) + evals * evaluation + once}
+
+    tree_column = f"{'tree':>6} " if args.against else ""
+    print(f"{tree_column}{'threads':>7} {'collect s/it':>12} {'update s/it':>12} {'eval s':>8} "
+          f"{'once s':>8} {'whole run s':>12}")
+    for (name, t), results in runs.items():
+        m = summary(results)
+        tree_cell = f"{name:>6} " if args.against else ""
+        print(f"{tree_cell}{t:>7} {m['collect']:>12.2f} {m['update']:>12.2f} {m['eval']:>8.1f} "
+              f"{m['once']:>8.1f} {m['whole']:>12.0f}")
     print("once: building the env, the collector and the networks, the reference "
           "evaluation of the adaptive rule and the checkpoint, paid once a run")
+    if args.against:
+        print(f"this / other, the median of the {args.rounds} rounds' ratios (range):")
+        for t in args.threads:
+            pairs = [(summary([a]), summary([b]))
+                     for a, b in zip(runs[("this", t)], runs[("other", t)])]
+            cells = []
+            for key in ("collect", "update", "whole"):
+                ratios = [a[key] / b[key] for a, b in pairs]
+                cells.append(f"{key} {statistics.median(ratios):.3f} "
+                             f"({min(ratios):.3f}-{max(ratios):.3f})")
+            print(f"  {t} thread(s): " + ", ".join(cells))
     return 0
 
 
