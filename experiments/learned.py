@@ -395,6 +395,13 @@ def read(out: Path, preset: str) -> dict[tuple[float, str], dict]:
     return {(float(r["r_int"]), r["strategy"]): r for r in read_csv(out / f"learned_{preset}.csv")}
 
 
+def best_baseline(table: dict[tuple[float, str], dict], r_int: float) -> dict:
+    """The row of the best of ``BASELINE_ROWS`` at ``r_int`` by its simulated mean: the
+    tables' "best sim baseline"."""
+    return max((table[(r_int, b)] for b in BASELINE_ROWS if (r_int, b) in table),
+               key=lambda row: float(row["sim_steady_mean"]))
+
+
 def plot(out: Path) -> None:
     import matplotlib
 
@@ -609,8 +616,7 @@ def _universal_section(table: dict) -> list[str]:
     for r in points:
         opt = float(table[(r, UNIVERSAL)]["optimum"])
         cells = [f"{r:g}"]
-        best = max((table[(r, b)] for b in BASELINE_ROWS if (r, b) in table),
-                   key=lambda row: float(row["sim_steady_mean"]))
+        best = best_baseline(table, r)
         for name, _ in names:
             row = best if name == BEST else table.get((r, name))
             if row is None:
@@ -666,8 +672,7 @@ def readme_section(out: Path) -> list[str]:
         for r in sorted({r for r, _ in table}):
             top = table[(r, "adaptive")]
             opt = float(top["optimum"])
-            best = max(float(table[(r, b)]["sim_steady_mean"])
-                       for b in BASELINE_ROWS if (r, b) in table)
+            best = float(best_baseline(table, r)["sim_steady_mean"])
             ratios = []
             for algo in LEARNED:
                 row = table.get((r, algo))

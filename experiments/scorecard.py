@@ -15,18 +15,19 @@ pass. The targets are the learning issue's (#11):
 - the generalist at 0.90 of the optimum or more at every ``meanfield`` point, and above
   the simulated adaptive rule (its mean) at every point of both presets.
 
-The best simulated baseline at a point is the best of :data:`experiments.learned.BASELINE_ROWS`
-by its mean, the reference of the tables' "MAPPO / best sim baseline" column.
+The best simulated baseline at a point is :func:`experiments.learned.best_baseline`, the
+reference of the tables' "MAPPO / best sim baseline" column.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from sacrifice_env.outputs import read_csv
 
-from .learned import BASELINE_ROWS, GENERALIST, PRESETS
+from .learned import GENERALIST, PRESETS, best_baseline
 from .learned import read as read_table
 
 COLLAPSE = 0.5  # a training seed below this fraction of the best simulated baseline
@@ -60,94 +61,93 @@ def _seeds(text: str) -> list[float]:
     return [float(v) for v in str(text).split()]
 
 
-def _best_baseline(table: dict, r: float) -> dict:
-    return max((table[(r, b)] for b in BASELINE_ROWS if (r, b) in table),
-               key=lambda row: float(row["sim_steady_mean"]))
+# Each score takes (table, r_int, mean, seed means) and gives (value, passed); the worst
+# point is the one with the lowest value, or the highest where ``higher_is_better`` is False.
+def _optimum(table, r):
+    return float(best_baseline(table, r)["optimum"])
 
 
-def _check(values: dict, score) -> Check | None:
-    """``score(r, mean, seeds) -> (value, passed)`` at every point of ``values``."""
+def at_least(share: float):
+    def score(table, r, mean, seeds):
+        return mean / _optimum(table, r), mean / _optimum(table, r) >= share
+    return score
+
+
+def within_best(table, r, mean, seeds):
+    """How far below the lower end of the best baseline's 95% interval, as a fraction of
+    the optimum (0 where the policy reaches it)."""
+    best = best_baseline(table, r)
+    low = float(best["sim_steady_mean"]) - float(best["sim_steady_ci95"])
+    return max(0.0, low - mean) / _optimum(table, r), mean >= low
+
+
+def no_collapse(table, r, mean, seeds):
+    worst = min(seeds or [mean]) / float(best_baseline(table, r)["sim_steady_mean"])
+    return worst, worst >= COLLAPSE
+
+
+def above_adaptive(table, r, mean, seeds):
+    adaptive = float(table[(r, "adaptive")]["sim_steady_mean"])
+    return mean / adaptive, mean > adaptive
+
+
+@dataclass(frozen=True)
+class Target:
+    text: str
+    preset: str
+    policy: str
+    score: Callable
+    measure: str  # what the worst point's value is
+    higher_is_better: bool = True
+
+
+TARGETS = (
+    Target("`meanfield` MAPPO at 0.95 of the optimum or more at every point", "meanfield",
+           "mappo", at_least(0.95), "worst / optimum"),
+    Target("`meanfield` MAPPO at 0.98 of the optimum or more at every point (the aim)",
+           "meanfield", "mappo", at_least(0.98), "worst / optimum"),
+    Target("`meanfield` MAPPO within or above the best simulated baseline's 95% interval",
+           "meanfield", "mappo", within_best, "largest shortfall / optimum", False),
+    Target("`paper_abm` MAPPO within or above the best simulated baseline's 95% interval",
+           "paper_abm", "mappo", within_best, "largest shortfall / optimum", False),
+    Target("`meanfield` IPPO at 0.90 of the optimum or more at every point", "meanfield",
+           "ippo", at_least(0.90), "worst / optimum"),
+    Target(f"`paper_abm` IPPO: no training seed below {COLLAPSE:g} of the best simulated "
+           "baseline", "paper_abm", "ippo", no_collapse, "worst seed / best baseline"),
+    Target("`meanfield` generalist at 0.90 of the optimum or more at every point",
+           "meanfield", GENERALIST, at_least(0.90), "worst / optimum"),
+    Target("`meanfield` generalist above the simulated adaptive rule at every point",
+           "meanfield", GENERALIST, above_adaptive, "worst / adaptive"),
+    Target("`paper_abm` generalist above the simulated adaptive rule at every point",
+           "paper_abm", GENERALIST, above_adaptive, "worst / adaptive"),
+)
+
+
+def _check(target: Target, table: dict, values: dict) -> Check | None:
     if not values:
         return None
-    scored = {r: score(r, *values[r]) for r in sorted(values)}
-    worst = min(scored, key=lambda r: scored[r][0])
+    scored = {r: target.score(table, r, *values[r]) for r in sorted(values)}
+    pick = min if target.higher_is_better else max
+    worst = pick(scored, key=lambda r: scored[r][0])
     return Check(sum(ok for _, ok in scored.values()), len(scored), scored[worst][0], worst)
 
 
-def checks(tables: dict[str, dict], heldup: list[dict] | None = None) -> list[tuple[str, Check | None]]:
-    """Every target as ``(text, Check)`` on the tables (``heldup`` None) or on the
+def checks(tables: dict[str, dict], heldup: list[dict] | None = None) -> list[tuple[Target, Check | None]]:
+    """Every target of ``TARGETS`` with its check on the tables (``heldup`` None) or on the
     held-up rows; ``tables`` maps a preset to :func:`experiments.learned.read`'s table.
     A target whose policies or preset are missing has the check None."""
-
-    def optimum(table, r):
-        return float(_best_baseline(table, r)["optimum"])
-
-    def at_least(share):
-        def score(table):
-            return lambda r, mean, seeds: (mean / optimum(table, r), mean / optimum(table, r) >= share)
-        return score
-
-    def within_best(table):
-        # minus how far below the lower end of the best baseline's interval, in fractions
-        # of the optimum (0 where the policy reaches it), so that the worst is the lowest
-        def score(r, mean, seeds):
-            best = _best_baseline(table, r)
-            low = float(best["sim_steady_mean"]) - float(best["sim_steady_ci95"])
-            return min(0.0, mean - low) / optimum(table, r), mean >= low
-        return score
-
-    def no_collapse(table):
-        def score(r, mean, seeds):
-            worst = min(seeds or [mean]) / float(_best_baseline(table, r)["sim_steady_mean"])
-            return worst, worst >= COLLAPSE
-        return score
-
-    def above_adaptive(table):
-        def score(r, mean, seeds):
-            adaptive = float(table[(r, "adaptive")]["sim_steady_mean"])
-            return mean / adaptive, mean > adaptive
-        return score
-
-    targets = [
-        ("`meanfield` MAPPO at 0.95 of the optimum or more at every point", "meanfield",
-         "mappo", at_least(0.95)),
-        ("`meanfield` MAPPO at 0.98 of the optimum or more at every point (the aim)",
-         "meanfield", "mappo", at_least(0.98)),
-        ("`meanfield` MAPPO within or above the best simulated baseline's 95% interval",
-         "meanfield", "mappo", within_best),
-        ("`paper_abm` MAPPO within or above the best simulated baseline's 95% interval",
-         "paper_abm", "mappo", within_best),
-        ("`meanfield` IPPO at 0.90 of the optimum or more at every point", "meanfield",
-         "ippo", at_least(0.90)),
-        (f"`paper_abm` IPPO: no training seed below {COLLAPSE:g} of the best simulated "
-         "baseline", "paper_abm", "ippo", no_collapse),
-        ("`meanfield` generalist at 0.90 of the optimum or more at every point", "meanfield",
-         GENERALIST, at_least(0.90)),
-        ("`meanfield` generalist above the simulated adaptive rule at every point",
-         "meanfield", GENERALIST, above_adaptive),
-        ("`paper_abm` generalist above the simulated adaptive rule at every point",
-         "paper_abm", GENERALIST, above_adaptive),
-    ]
     out = []
-    for text, preset, policy, score in targets:
-        table = tables.get(preset)
-        check = (None if table is None
-                 else _check(_values(table, heldup, preset, policy), score(table)))
-        out.append((text, check))
+    for target in TARGETS:
+        table = tables.get(target.preset)
+        values = {} if table is None else _values(table, heldup, target.preset, target.policy)
+        out.append((target, _check(target, table, values)))
     return out
-
-
-# what the worst point's value is, per target (the order of checks())
-MEASURES = ("worst / optimum", "worst / optimum", "largest shortfall / optimum",
-            "largest shortfall / optimum", "worst / optimum", "worst seed / best baseline",
-            "worst / optimum", "worst / adaptive", "worst / adaptive")
 
 
 def _cell(check: Check | None, measure: str) -> str:
     if check is None:
         return "-"
-    value = -check.worst if "shortfall" in measure else check.worst
-    return (f"{check.passed} of {check.points} points; {measure} {value:.3f} "
+    return (f"{check.passed} of {check.points} points; {measure} {check.worst:.3f} "
             f"(r_int {check.worst_r_int:g})")
 
 
@@ -160,7 +160,7 @@ def readme_section(out: Path) -> list[str]:
     heldup_path = out / "heldup.csv"
     heldup = read_csv(heldup_path) if heldup_path.exists() else None
     on_table = checks(tables)
-    on_heldup = checks(tables, heldup) if heldup is not None else [(t, None) for t, _ in on_table]
+    on_heldup = checks(tables, heldup) if heldup is not None else [(t, None) for t in TARGETS]
     lines = ["## Learned policies against their targets", "",
              "Each target on the learned tables (seed 7) and on the held-up runs "
              "(`heldup.csv`, seed 101), met only where both pass. A shortfall is how far "
@@ -168,8 +168,8 @@ def readme_section(out: Path) -> list[str]:
              "interval, as a fraction of the optimum (0 where it reaches it). The sections "
              "below measure why the targets that are not met are not.", "",
              "| target | tables | held up | met |", "|---|---|---|---|"]
-    for (text, table), (_, held), measure in zip(on_table, on_heldup, MEASURES):
+    for (target, table), (_, held) in zip(on_table, on_heldup):
         met = (table is not None and table.met and (heldup is None or (held is not None and held.met)))
-        lines.append(f"| {text} | {_cell(table, measure)} | {_cell(held, measure)} | "
-                     f"{'yes' if met else 'no'} |")
+        lines.append(f"| {target.text} | {_cell(table, target.measure)} | "
+                     f"{_cell(held, target.measure)} | {'yes' if met else 'no'} |")
     return lines

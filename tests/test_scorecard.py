@@ -48,7 +48,7 @@ def tables():
 
 
 def find(results, *words):
-    (check,) = [c for text, c in results if all(w in text for w in words)]
+    (check,) = [c for target, c in results if all(w in target.text for w in words)]
     return check
 
 
@@ -62,7 +62,7 @@ def test_each_target_counts_the_points_that_pass_and_names_the_worst(tables):
     # 0.1985 is inside [0.198, 0.202]; 0.38 is 0.049 below 0.429, 0.1225 of the optimum
     within = find(results, "meanfield", "MAPPO", "interval")
     assert (within.passed, within.worst_r_int) == (1, 3.0)
-    assert within.worst == pytest.approx(-0.049 / 0.4)
+    assert within.worst == pytest.approx(0.049 / 0.4)
     assert find(results, "paper_abm", "MAPPO", "interval").met
     ippo = find(results, "meanfield", "IPPO")
     assert (ippo.passed, ippo.worst_r_int) == (1, 3.0) and ippo.worst == pytest.approx(0.875)
@@ -93,7 +93,7 @@ def test_the_held_up_rows_are_checked_against_the_tables_baselines(tables):
     within = find(results, "meanfield", "MAPPO", "interval")
     # 0.1975 is now below 0.198, 0.4295 inside 0.429-0.431
     assert (within.passed, within.worst_r_int) == (1, 0.5)
-    assert within.worst == pytest.approx(-0.0005 / 0.2)
+    assert within.worst == pytest.approx(0.0005 / 0.2)
     # no held-up IPPO rows: that target has nothing to check there
     assert find(results, "meanfield", "IPPO") is None
 
@@ -103,7 +103,7 @@ def test_the_readme_says_met_only_where_the_tables_and_the_held_up_runs_both_pas
         write_atomic(tmp_path / f"learned_{preset}.csv", csv_text(table_rows(points, preset), "test"))
     lines = scorecard.readme_section(tmp_path)
     rows = {line.split(" | ")[0].lstrip("| "): line for line in lines if line.startswith("| `")}
-    assert len(rows) == len(scorecard.MEASURES)
+    assert len(rows) == len(scorecard.TARGETS)
     paper_mappo = next(v for k, v in rows.items() if k.startswith("`paper_abm` MAPPO"))
     assert paper_mappo.endswith("| yes |")  # no heldup.csv: the tables alone decide
     heldup = [{"preset": "paper_abm", "r_int": 10.0, "policy": "mappo", "heldup_mean": 0.290,
