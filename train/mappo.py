@@ -269,11 +269,12 @@ def train(args: Args) -> list[dict]:
         if schedule is not None:
             schedule.step()
         collector.update_policy_weights_()
+        loss_after = _probe_loss(loss, probe)
         train_seconds = time.perf_counter() - t0
         row = {"iteration": it + 1, "frames": (it + 1) * frames, "productivity": productivity,
                "steady_productivity": steady.mean().item() * n_decisions,
                **{k: v / n_updates for k, v in totals.items()}, "lr": lr,
-               "loss_before": loss_before, "loss_after": _probe_loss(loss, probe),
+               "loss_before": loss_before, "loss_after": loss_after,
                "collect_fps": frames / collect_seconds, "train_fps": frames * args.epochs
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
