@@ -8,7 +8,8 @@ GAE and ``ClipPPOLoss``. Each iteration collects whole episodes (the collector r
 iteration), so a checkpoint at an iteration boundary holds everything a resumed run needs:
 networks, optimiser, the env's and torch's generator states. Checkpoints and the CSV log
 are written atomically; ``--resume`` continues from the last checkpoint and, on CPU, gives
-the same numbers as a run that was never interrupted.
+the same numbers as a run that was never interrupted, where torch's version and its CPU
+kernels are the checkpoint's (:func:`machine`; it warns where they are not).
 """
 
 from __future__ import annotations
@@ -50,6 +51,31 @@ _COLLECTOR_OPTIONS = ({"auto_register_policy_transforms": False}
 
 # log columns that measure the machine, not the training (they differ between reruns)
 TIMING_KEYS = ("collect_fps", "train_fps", "seconds")
+
+
+def machine() -> dict:
+    """What decides a run's float rounding on CPU besides its arguments: torch's version and
+    the CPU kernels torch dispatches to (on x86 AVX512 or AVX2, which the environment
+    variable ``ATEN_CPU_CAPABILITY`` can pick). Runs agree bit for bit only where both do;
+    checkpoints and policy files record them as ``"machine"``."""
+    return {"torch": str(torch.__version__),  # a str: weights_only loading refuses TorchVersion
+            "cpu_capability": str(torch.backends.cpu.get_cpu_capability())}
+
+
+def _warn_other_machine(saved: dict | None, path: Path) -> None:
+    """Warn when a checkpoint was written under other kernels than this process has."""
+    now = machine()
+    if not saved or all(saved.get(k) == v for k, v in now.items()):
+        return
+    changed = ", ".join(f"{k} {saved.get(k)!r} -> {v!r}" for k, v in now.items()
+                        if saved.get(k) != v)
+    hint = ""
+    if saved.get("cpu_capability") not in (None, now["cpu_capability"]):
+        hint = (f"; ATEN_CPU_CAPABILITY={str(saved['cpu_capability']).lower()} picks the "
+                f"checkpoint's kernels where this CPU has them")
+    warnings.warn(f"checkpoint {str(path)!r} was written with other kernels ({changed}): the "
+                  f"resumed run will round differently from an uninterrupted one and drift "
+                  f"from it{hint}", stacklevel=3)
 def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Args):
@@ -198,6 +224,7 @@ def train(args: Args) -> list[dict]:
             raise files.FileFormatError(f"--resume: no checkpoint at {str(ckpt_path)!r}")
         ckpt = files.load(ckpt_path, "checkpoint")
         _check_resumable(ckpt["args"], args)
+        _warn_other_machine(ckpt.get("machine"), ckpt_path)
         files.load_into(loss, ckpt["loss"], ckpt_path, "the networks' state")
         try:
             optim.load_state_dict(ckpt["optim"])
@@ -295,7 +322,8 @@ def train(args: Args) -> list[dict]:
                               **({"schedule": schedule.state_dict()} if schedule else {}),
                               "env_rng": env._generator.get_state(),
                               "torch_rng": torch.get_rng_state(), "iteration": it + 1,
-                              "log": rows, "best": best, "args": dataclasses.asdict(args)})
+                              "log": rows, "best": best, "args": dataclasses.asdict(args),
+                              "machine": machine()})
             write_atomic(out / "log.csv", _csv(rows))
         if done:
             break
@@ -309,7 +337,8 @@ def train(args: Args) -> list[dict]:
         row["selected"] = int(row["iteration"] == chosen)
     write_atomic(out / "log.csv", _csv(rows))
     _save(out / "policy.pt", {"actor": state, "args": dataclasses.asdict(args),
-                              "config": dataclasses.asdict(cfg), "iteration": chosen})
+                              "config": dataclasses.asdict(cfg), "iteration": chosen,
+                              "machine": machine()})
     return rows
 
 
