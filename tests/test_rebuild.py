@@ -78,3 +78,5 @@ def test_rebuild_refuses_a_file_without_its_log_or_not_a_policy(run, tmp_path, c
     (tmp_path / "junk.log.csv").write_text((run / "log.csv").read_text())
     assert rebuild.main([str(junk)]) == 2
     assert "policy file" in capsys.readouterr().err
+    assert rebuild.main([str(tmp_path / "absent.pt")]) == 2
+    assert "not found" in capsys.readouterr().err

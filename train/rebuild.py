@@ -63,9 +63,9 @@ def first_row(log: Path) -> dict:
     return row
 
 
-def rerun_first_iteration(policy: Path) -> dict:
-    """The first log row of the run that trained ``policy``, trained again here."""
-    saved = files.load(policy, "policy")
+def rerun_first_iteration(policy: Path, saved: dict) -> dict:
+    """The first log row of the run that trained ``policy`` (``saved``, the file's contents,
+    from :func:`train.files.load`), trained again here."""
     args = saved_args(saved["args"], policy)
     with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
         args = dataclasses.replace(args, total_iters=1, eval_every=0, eval_r_int=[],
@@ -75,10 +75,11 @@ def rerun_first_iteration(policy: Path) -> dict:
 
 def check(policy: Path) -> tuple[bool, str]:
     """(whether the rerun's first iteration is the logged one, a line saying so)."""
+    saved = files.load(policy, "policy")
     logged = first_row(log_of(policy))
-    now = rerun_first_iteration(policy)
+    now = rerun_first_iteration(policy, saved)
     differ = [k for k in COMPARED if float(logged[k]) != now[k]]
-    recorded = files.load(policy, "policy").get("machine")
+    recorded = saved.get("machine")
     kernels = (f"kernels {machine()['cpu_capability']}, file "
                f"{recorded['cpu_capability'] if recorded else 'unrecorded'}")
     if not differ:
