@@ -8,7 +8,9 @@ Training is deterministic on CPU for given arguments, torch version and CPU kern
 which round some sums differently in the last digit, and the environment variable
 ``ATEN_CPU_CAPABILITY`` (``avx2``, ``avx512``, ``default``) picks among those the CPU has.
 A rerun under other kernels starts a few ulps off and drifts within a few iterations into
-another sample of the same recipe, so the first iteration decides.
+another sample of the same recipe, so the first iteration decides. A policy trained on a
+CPU of another kind may be rebuilt under neither setting (README, "Rebuilding the
+committed policies", lists which committed ones are).
 
 For each policy file this trains the first iteration of its run again, from the arguments
 the file records, in a temporary folder and without evaluations, and compares the logged
