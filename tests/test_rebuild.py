@@ -80,3 +80,6 @@ def test_rebuild_refuses_a_file_without_its_log_or_not_a_policy(run, tmp_path, c
     assert "policy file" in capsys.readouterr().err
     assert rebuild.main([str(tmp_path / "absent.pt")]) == 2
     assert "not found" in capsys.readouterr().err
+    (tmp_path / "lone.log.csv").write_text("iteration,entropy\n1,high\n")
+    assert rebuild.main([str(lone)]) == 2
+    assert "no first iteration with numbers" in capsys.readouterr().err

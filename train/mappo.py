@@ -76,6 +76,8 @@ def _warn_other_machine(saved: dict | None, path: Path) -> None:
     warnings.warn(f"checkpoint {str(path)!r} was written with other kernels ({changed}): the "
                   f"resumed run will round differently from an uninterrupted one and drift "
                   f"from it{hint}", stacklevel=3)
+
+
 def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Args):

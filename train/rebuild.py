@@ -54,15 +54,17 @@ def log_of(policy: Path) -> Path:
     return policy.with_suffix(".log.csv")
 
 
-def first_row(log: Path) -> dict:
+def first_row(log: Path) -> dict[str, float]:
+    """The :data:`COMPARED` columns of a training log's first iteration."""
     if not log.is_file():
         raise files.FileFormatError(f"no training log {str(log)!r} beside the policy")
     with log.open(newline="") as fh:
-        row = next(csv.DictReader(fh), None)
-    if row is None or any(row.get(k) in (None, "") for k in COMPARED):
+        row = next(csv.DictReader(fh), None) or {}
+    try:
+        return {k: float(row[k]) for k in COMPARED}
+    except (KeyError, TypeError, ValueError):
         raise files.FileFormatError(f"training log {str(log)!r} has no first iteration "
-                                    f"with {', '.join(COMPARED)}")
-    return row
+                                    f"with numbers for {', '.join(COMPARED)}") from None
 
 
 def rerun_first_iteration(policy: Path, saved: dict) -> dict:
@@ -80,14 +82,14 @@ def check(policy: Path) -> tuple[bool, str]:
     saved = files.load(policy, "policy")
     logged = first_row(log_of(policy))
     now = rerun_first_iteration(policy, saved)
-    differ = [k for k in COMPARED if float(logged[k]) != now[k]]
+    differ = [k for k in COMPARED if logged[k] != now[k]]
     recorded = saved.get("machine")
     kernels = (f"kernels {machine()['cpu_capability']}, file "
                f"{recorded['cpu_capability'] if recorded else 'unrecorded'}")
     if not differ:
         return True, f"same     {policy}  ({kernels})"
     k = differ[0]
-    return False, (f"differs  {policy}  ({kernels}; {k} logged {float(logged[k])!r}, "
+    return False, (f"differs  {policy}  ({kernels}; {k} logged {logged[k]!r}, "
                    f"now {now[k]!r})")
 
 
