@@ -27,6 +27,15 @@ REQUIRED = {
 }
 
 
+def log_of(policy: str | Path) -> Path:
+    """The training log that goes with a policy file: ``<name>.log.csv`` beside a sweep's
+    ``<name>.pt``, ``log.csv`` beside a run's own ``policy.pt``."""
+    policy = Path(policy)
+    if policy.name == "policy.pt":
+        return policy.with_name("log.csv")
+    return policy.with_suffix(".log.csv")
+
+
 def load(path: str | Path, kind: str) -> dict:
     """The dict saved in ``path``, a ``"policy"`` (``policy.pt``) or a ``"checkpoint"``
     (``checkpoint.pt``) of ``train.mappo``, loaded on the CPU without unpickling code."""

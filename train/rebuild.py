@@ -47,13 +47,6 @@ COMPARED = ("productivity", "steady_productivity", "loss_objective", "loss_criti
             "loss_entropy", "entropy")
 
 
-def log_of(policy: Path) -> Path:
-    """The training log that goes with a policy file."""
-    if policy.name == "policy.pt":
-        return policy.with_name("log.csv")
-    return policy.with_suffix(".log.csv")
-
-
 def first_row(log: Path) -> dict[str, float]:
     """The :data:`COMPARED` columns of a training log's first iteration."""
     if not log.is_file():
@@ -80,7 +73,7 @@ def rerun_first_iteration(policy: Path, saved: dict) -> dict:
 def check(policy: Path) -> tuple[bool, str]:
     """(whether the rerun's first iteration is the logged one, a line saying so)."""
     saved = files.load(policy, "policy")
-    logged = first_row(log_of(policy))
+    logged = first_row(files.log_of(policy))
     now = rerun_first_iteration(policy, saved)
     differ = [k for k in COMPARED if logged[k] != now[k]]
     recorded = saved.get("machine")

@@ -43,6 +43,7 @@ from sacrifice_env.outputs import write_atomic
 from sacrifice_env.points import report
 from sacrifice_env.points import run as run_points
 
+from .files import log_of
 from .mappo import parse_args, train
 
 # The sweep grids. meanfield: Fig. 4's parameters, dense around the crossover between
@@ -219,7 +220,7 @@ def train_point(algo: str, preset: str, r_int: float | str | None, seed: int, po
     if (out / "checkpoint.pt").exists():
         argv.append("--resume")
     train(parse_args(argv))
-    write_atomic(policies / f"{name}.log.csv", (out / "log.csv").read_text())
+    write_atomic(log_of(target), (out / "log.csv").read_text())
     tmp = policies / f".{name}.pt.tmp"
     shutil.copyfile(out / "policy.pt", tmp)
     tmp.replace(target)
@@ -236,9 +237,8 @@ def sweep_point(algo: str, preset: str, r_int, seed: int, policies: str, work: s
     Path(policies).mkdir(parents=True, exist_ok=True)
     target = train_point(algo, preset, r_int, seed, Path(policies), Path(work), list(extra),
                          reward)
-    log = target.with_name(target.name.removesuffix(".pt") + ".log.csv")
     return {"name": str(target.relative_to(policies)), "policy": target.read_bytes(),
-            "log": log.read_text(), "seconds": time.perf_counter() - start}
+            "log": log_of(target).read_text(), "seconds": time.perf_counter() - start}
 
 
 def _keep(policies: Path, files: dict) -> Path:
@@ -247,7 +247,7 @@ def _keep(policies: Path, files: dict) -> Path:
     target = policies / files["name"]
     if not target.exists() or target.read_bytes() != files["policy"]:
         target.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(target.with_name(target.name.removesuffix(".pt") + ".log.csv"), files["log"])
+        write_atomic(log_of(target), files["log"])
         tmp = target.with_name(f".{target.name}.tmp")
         tmp.write_bytes(files["policy"])
         tmp.replace(target)
