@@ -114,6 +114,11 @@ class Args:
     """which actor becomes policy.pt: "last" the final one, "best" the one whose periodic
     evaluation (--eval-every, on its own seeds) was highest, for runs that peak and then
     drift; the log marks the chosen iteration"""
+    select_runs: int = 0
+    """with --select best, score each periodic evaluation's actor again on this many swarms,
+    all on one seed of their own (common random numbers, so that iterations differ by their
+    actors and not by their draws), and pick by that score instead of the evaluation's
+    (0: by the evaluation's). The log keeps both"""
     tensorboard: bool = False
     """also log every row to TensorBoard, under out/tb"""
     checkpoint_every: int = 5

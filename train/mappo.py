@@ -112,6 +112,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
                  "eval_runs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.select_runs < 0:
+        parser.error("--select-runs must be >= 0")
+    if args.select_runs and args.select != "best":
+        parser.error("--select-runs needs --select best (it scores the candidates of that choice)")
     if args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0:
         parser.error("--eval-every, --train-T and --decision-every must be >= 0")
     if args.select == "best" and not args.eval_every:
@@ -308,7 +312,7 @@ def train(args: Args) -> list[dict]:
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
             row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
-            score = row.get("eval_score", row["eval_steady"])
+            score = _selection_score(row)
             if best is None or score > best["score"]:
                 best = {"iteration": it + 1, "score": score,
                         "actor": copy.deepcopy(actor.state_dict())}
@@ -371,26 +375,50 @@ def _tensorboard(out: Path):
 def _evaluation(actor, cfg, args: Args, iteration: int) -> dict:
     """Steady-state productivity of the current (stochastic) actor on full-length episodes
     of the target config, through the same harness as every baseline; its own seed per
-    iteration so that it draws nothing from the training's generators."""
+    iteration so that it draws nothing from the training's generators. With
+    ``--select-runs`` the actor is scored again for the selection, on that many runs of
+    one seed shared by every iteration (``select_`` columns)."""
     from .policy import ActorPolicy
 
     policy = ActorPolicy(actor, cfg.N, name="learned", decision_steps=decision_steps(args, cfg.dt),
                          obs_fields=cfg.obs_fields)
-    result = evaluate(policy, cfg, args.eval_runs,
-                      seed=10_000 + iteration)
-    s = result.steady_summary
-    row = {"eval_steady": s.mean, "eval_ci95": s.ci95}
+    row = _score(policy, cfg, args, args.eval_runs, 10_000 + iteration, "eval")
+    if args.select_runs:
+        row.update(_score(policy, cfg, args, args.select_runs, SELECT_SEED, "select"))
+    return row
+
+
+# the seed of every iteration's --select-runs scoring: one for all, apart from the periodic
+# evaluations' 10_000 + iteration and from the seeds the results evaluate on (7 and 101)
+SELECT_SEED = 20_000
+
+
+def _score(policy, cfg, args: Args, runs: int, seed: int, prefix: str) -> dict:
+    """``<prefix>_steady`` and ``_ci95`` on the config; with ``--eval-r-int`` also the
+    fraction of the analytic optimum at each of those r_int and their mean, ``_score``."""
+    s = evaluate(policy, cfg, runs, seed=seed).steady_summary
+    row = {f"{prefix}_steady": s.mean, f"{prefix}_ci95": s.ci95}
     if args.eval_r_int:
         from sacrifice_env.analytic import analytic_optimum
 
         fractions = {}
         for r_int in args.eval_r_int:
             point = cfg.replace(r_int=r_int)
-            steady = evaluate(policy, point, args.eval_runs, seed=10_000 + iteration)
+            steady = evaluate(policy, point, runs, seed=seed)
             optimum = analytic_optimum(point.N, point.r_L, r_int, point.tau_p).productivity
-            fractions[f"eval_rint{r_int:g}"] = steady.steady_summary.mean / float(optimum)
-        row.update(fractions, eval_score=sum(fractions.values()) / len(fractions))
+            fractions[f"{prefix}_rint{r_int:g}"] = steady.steady_summary.mean / float(optimum)
+        row.update(fractions, **{f"{prefix}_score": sum(fractions.values()) / len(fractions)})
     return row
+
+
+def _selection_score(row: dict) -> float:
+    """What --select best compares: the --select-runs score where there is one, else the
+    periodic evaluation's (the mean fraction over --eval-r-int, or the steady state)."""
+    for prefix in ("select", "eval"):
+        for key in (f"{prefix}_score", f"{prefix}_steady"):
+            if key in row:
+                return row[key]
+    raise KeyError("no evaluation in this row")
 
 
 def _baseline_row(cfg, args: Args) -> dict:

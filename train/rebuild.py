@@ -66,7 +66,8 @@ def rerun_first_iteration(policy: Path, saved: dict) -> dict:
     args = saved_args(saved["args"], policy)
     with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
         args = dataclasses.replace(args, total_iters=1, eval_every=0, eval_r_int=[],
-                                   select="last", tensorboard=False, resume=False, out=out)
+                                   select="last", select_runs=0,
+                                   tensorboard=False, resume=False, out=out)
         return train(args)[0]  # its log rows go to the discarded stdout
 
 
