@@ -493,6 +493,38 @@ def test_select_best_keeps_the_actor_of_the_best_evaluation(tmp_path):
         parse_args(EASY + ["--select", "best"])  # nothing to choose from without evaluations
 
 
+def test_select_runs_chooses_on_its_own_scores_and_leaves_the_training_alone(tmp_path):
+    from train.mappo import SELECT_SEED
+
+    args = EASY + ["--set", "T=1.0", "--eval-every", "1", "--eval-runs", "2", "--lr", "3e-2",
+                   "--total-iters", "4", "--select", "best", "--seed", "3"]
+    plain = train(parse_args(args + ["--out", str(tmp_path / "plain")]))
+    rows = train(parse_args(args + ["--select-runs", "6", "--out", str(tmp_path / "more")]))
+    # the extra scoring draws nothing from training's generators: every trained and
+    # periodically evaluated number is the run's without it
+    kept = [k for k in plain[0] if k not in TIMING_KEYS + ("selected",)]
+    assert [[r[k] for k in kept] for r in rows] == [[r[k] for k in kept] for r in plain]
+    scores = [r["select_steady"] for r in rows]
+    chosen = scores.index(max(scores)) + 1
+    assert [r["selected"] for r in rows] == [int(i + 1 == chosen) for i in range(4)]
+    # at this seed two runs an evaluation and six of one seed rank the actors differently
+    assert chosen != [r["selected"] for r in plain].index(1) + 1
+    cfg = make_config("paper_abm", T=1.0, N=6)
+    again = evaluate(LearnedPolicy(tmp_path / "more" / "policy.pt"), cfg, 6, seed=SELECT_SEED)
+    assert rows[chosen - 1]["select_steady"] == pytest.approx(again.steady_summary.mean)
+    assert all(r["select_ci95"] > 0 for r in rows)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--select-runs", "8"], "--select-runs needs --select best"),
+    (["--eval-every", "1", "--select", "best", "--select-runs", "-1"], "--select-runs must be"),
+])
+def test_select_runs_is_checked(extra, message, capsys):
+    with pytest.raises(SystemExit):
+        parse_args(EASY + extra)
+    assert message in capsys.readouterr().err
+
+
 def test_evaluation_at_several_r_int_scores_the_mean_fraction_and_selects_by_it(tmp_path):
     from sacrifice_env.analytic import analytic_optimum
 
@@ -610,6 +642,11 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
         assert args.num_envs * round(T / args.decision_every) == 16_000, (algo, preset)
     general = parsed("mappo", "meanfield", sweep.GENERAL)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
+    # MAPPO chooses on 256 runs at the meanfield points only; everything else on its 16
+    for algo, preset, r_int in runs:
+        expected = 256 if (algo, preset) == ("mappo", "meanfield") else 0
+        assert parsed(algo, preset, r_int).select_runs == expected, (algo, preset, r_int)
+    assert general.select_runs == 0 and parsed("mappo", "meanfield", sweep.GENERAL_OBS).select_runs == 0
 
 
 def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
