@@ -642,6 +642,11 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
         assert args.num_envs * round(T / args.decision_every) == 16_000, (algo, preset)
     general = parsed("mappo", "meanfield", sweep.GENERAL)
     assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
+    # MAPPO chooses on 256 runs at the meanfield points only; everything else on its 16
+    for algo, preset, r_int in runs:
+        expected = 256 if (algo, preset) == ("mappo", "meanfield") else 0
+        assert parsed(algo, preset, r_int).select_runs == expected, (algo, preset, r_int)
+    assert general.select_runs == 0 and parsed("mappo", "meanfield", sweep.GENERAL_OBS).select_runs == 0
 
 
 def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(

@@ -109,6 +109,14 @@ GENERALIST_OBS = {
 # (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
 IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
+# MAPPO's per-point meanfield runs choose their actor on 256 runs of one seed (issue #11):
+# the periodic evaluation's 16 runs scatter by about 7% of the optimum at r_int 0.5 (95%),
+# as much as a run's actors differ from iteration 20 on, and the 16-run choice kept an actor
+# 0.018 of the optimum below the run's best on 256 runs in one of four runs rescored. It
+# costs about 15 s an evaluation (2 minutes a run). IPPO's runs, already near the issue's
+# 10 minutes, and the other presets, whose evaluations cost more, keep the 16-run choice.
+MAPPO_MEANFIELD_SELECT = ["--select-runs", "256"]
+
 
 def optimum_strategy(preset: str, r_int: float) -> str:
     """The family of the analytic optimum at a point of the sweep (``Optimum.strategy``)."""
@@ -178,6 +186,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
     if algo == "ippo" and preset in R_INT and optimum_strategy(preset, r_int) == "individual":
         flags += IPPO_INDIVIDUAL_ENTROPY
+    if algo == "mappo" and preset == "meanfield":
+        flags += MAPPO_MEANFIELD_SELECT
     return flags
 
 
