@@ -112,9 +112,11 @@ IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 # MAPPO's per-point meanfield runs choose their actor on 256 runs of one seed (issue #11):
 # the periodic evaluation's 16 runs scatter by about 7% of the optimum at r_int 0.5 (95%),
 # as much as a run's actors differ from iteration 20 on, and the 16-run choice kept an actor
-# 0.018 of the optimum below the run's best on 256 runs in one of four runs rescored. It
-# costs about 15 s an evaluation (2 minutes a run). IPPO's runs, already near the issue's
-# 10 minutes, and the other presets, whose evaluations cost more, keep the 16-run choice.
+# 0.018 of the optimum below the run's best on 256 runs in one of four runs rescored. Rerun
+# with it, the 21 runs kept another actor in 13, which gain 0.0038 of the optimum on average
+# on the tables' runs. It costs about 15 s an evaluation (2 minutes a run). IPPO's runs,
+# already near the issue's 10 minutes, and the other presets, whose evaluations cost more,
+# keep the 16-run choice.
 MAPPO_MEANFIELD_SELECT = ["--select-runs", "256"]
 
 
