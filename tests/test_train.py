@@ -649,7 +649,7 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
     assert general.select_runs == 0 and parsed("mappo", "meanfield", sweep.GENERAL_OBS).select_runs == 0
 
 
-def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
+def test_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
         tmp_path):
     from sacrifice_env.analytic import analytic_optimum
     from train import sweep
@@ -669,10 +669,15 @@ def test_ippo_takes_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
             seen.add(bool(individual))
             assert entropy("ippo", preset, r_int) == (
                 10 * Args.entropy if individual else Args.entropy), (preset, r_int)
-            assert entropy("mappo", preset, r_int) == Args.entropy, (preset, r_int)
+            # MAPPO takes it on meanfield only; on paper_abm it keeps the shared bonus
+            assert entropy("mappo", preset, r_int) == (
+                10 * Args.entropy if individual and preset == "meanfield" else Args.entropy), (
+                preset, r_int)
     assert seen == {True, False}  # the grids span the crossover, so both branches are taken
     # the crossover of meanfield (Fig. 4) lies between 0.7 and 1
     assert entropy("ippo", "meanfield", 0.7) == 0.01 and entropy("ippo", "meanfield", 1.0) == 0.001
+    assert entropy("mappo", "meanfield", 0.7) == 0.01 and entropy("mappo", "meanfield", 1.0) == 0.001
+    assert entropy("mappo", "paper_abm", 3.0) == Args.entropy
     # paper_abm's individual-switching points take it too, and its pool points do not
     assert entropy("ippo", "paper_abm", 3.0) == 10 * Args.entropy
     assert entropy("ippo", "paper_abm", 10.0) == Args.entropy

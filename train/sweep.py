@@ -97,17 +97,21 @@ GENERALIST_OBS = {
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
 
-# IPPO's entropy bonus by the regime of the point (issue #11): ten times the shared one
-# (0.01 against train.mappo's 0.001) where the point's analytic optimum is individual
-# switching (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3). On meanfield at
-# 0.001 single seeds kept a pool of PLs where none is best (0.751 of the optimum at r_int
-# 0.5); at 0.01 the three seeds of every such point reach 0.94-0.98. On paper_abm the
-# three seeds pool 0.922 of the mean-field optimum at r_int 1 against 0.930 with 0.001, and
-# 0.921 at 3 against 0.830, where the shared bonus left seed 1 in a pool (0.634; the
-# learned tables, seed 7). Where the optimum is a pool the bonus stays at 0.001: there ten
-# times the bonus took a seed at meanfield r_int 1 from its pool to individual switching
-# (0.98 -> 0.78 of the optimum); README, the IPPO bullet of the recipe.
-IPPO_INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
+# The entropy bonus by the regime of the point (issue #11): ten times the shared one (0.01
+# against train.mappo's 0.001) where the point's analytic optimum is individual switching
+# (eqs. 1-3 and 6: meanfield r_int 0.01-0.7, paper_abm 1 and 3), for IPPO on both presets
+# and for MAPPO on meanfield. On meanfield at 0.001 single seeds kept a pool of PLs where
+# none is best: IPPO at r_int 0.5 (0.751 of the optimum; at 0.01 the three seeds of every
+# such point reach 0.94-0.98), MAPPO at 0.7 (seeds 0 and 2, 0.955 and 0.954 on 512 runs of
+# seed 1001; 0.976 and 0.965 with the bonus). Below 0.7 the bonus costs MAPPO 0.0005-0.004
+# of the optimum pooled, and the floor of its four points rises from 0.960 to 0.969 (the
+# same runs). On paper_abm IPPO's three seeds pool 0.922 of the mean-field optimum at r_int
+# 1 against 0.930 with 0.001, and 0.921 at 3 against 0.830, where the shared bonus left seed
+# 1 in a pool (0.634; the learned tables, seed 7); MAPPO keeps 0.001 there (seeds 0 and 1
+# play individual switching with it; the bonus was not tried). Where the optimum is a pool the bonus stays at 0.001: there
+# ten times the bonus took an IPPO seed at meanfield r_int 1 from its pool to individual
+# switching (0.98 -> 0.78 of the optimum); README, the IPPO and MAPPO bullets of the recipe.
+INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 # MAPPO's per-point meanfield runs choose their actor on 256 runs of one seed (issue #11):
 # the periodic evaluation's 16 runs scatter by about 7% of the optimum at r_int 0.5 (95%),
@@ -186,8 +190,9 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
-    if algo == "ippo" and preset in R_INT and optimum_strategy(preset, r_int) == "individual":
-        flags += IPPO_INDIVIDUAL_ENTROPY
+    individual = preset in R_INT and optimum_strategy(preset, r_int) == "individual"
+    if individual and (algo == "ippo" or preset == "meanfield"):
+        flags += INDIVIDUAL_ENTROPY
     if algo == "mappo" and preset == "meanfield":
         flags += MAPPO_MEANFIELD_SELECT
     return flags
