@@ -678,6 +678,8 @@ def test_ten_times_the_entropy_bonus_where_the_optimum_is_individual(
     assert entropy("ippo", "meanfield", 0.7) == 0.01 and entropy("ippo", "meanfield", 1.0) == 0.001
     assert entropy("mappo", "meanfield", 0.7) == 0.01 and entropy("mappo", "meanfield", 1.0) == 0.001
     assert entropy("mappo", "paper_abm", 3.0) == Args.entropy
+    # the flags every point shares (no r_int) take the shared bonus, for either algorithm
+    assert entropy("mappo", "meanfield", None) == entropy("ippo", "meanfield", None) == Args.entropy
     # paper_abm's individual-switching points take it too, and its pool points do not
     assert entropy("ippo", "paper_abm", 3.0) == 10 * Args.entropy
     assert entropy("ippo", "paper_abm", 10.0) == Args.entropy

@@ -190,7 +190,9 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
-    individual = preset in R_INT and optimum_strategy(preset, r_int) == "individual"
+    # the bonus by the point's regime; without an r_int (the flags every point shares) none
+    individual = (preset in R_INT and r_int is not None
+                  and optimum_strategy(preset, r_int) == "individual")
     if individual and (algo == "ippo" or preset == "meanfield"):
         flags += INDIVIDUAL_ENTROPY
     if algo == "mappo" and preset == "meanfield":
