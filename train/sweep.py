@@ -108,9 +108,10 @@ GENERALIST_OBS = {
 # same runs). On paper_abm IPPO's three seeds pool 0.922 of the mean-field optimum at r_int
 # 1 against 0.930 with 0.001, and 0.921 at 3 against 0.830, where the shared bonus left seed
 # 1 in a pool (0.634; the learned tables, seed 7); MAPPO keeps 0.001 there (seeds 0 and 1
-# play individual switching with it; the bonus was not tried). Where the optimum is a pool the bonus stays at 0.001: there
-# ten times the bonus took an IPPO seed at meanfield r_int 1 from its pool to individual
-# switching (0.98 -> 0.78 of the optimum); README, the IPPO and MAPPO bullets of the recipe.
+# play individual switching with it; the bonus was not tried). Where the optimum is a pool
+# the bonus stays at 0.001: there ten times the bonus took an IPPO seed at meanfield r_int
+# 1 from its pool to individual switching (0.98 -> 0.78 of the optimum); README, the IPPO
+# and MAPPO bullets of the recipe.
 INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 
 # MAPPO's per-point meanfield runs choose their actor on 256 runs of one seed (issue #11):
