@@ -262,6 +262,11 @@ TASK_TRAINED = "mappo_on_task"
 LEARNED_ROWS = ("generalist", TASK_TRAINED)
 
 
+def task_policies(policies: Path, name: str) -> list[Path]:
+    """MAPPO's training seeds on the task ``name`` (``train.sweep --task``) in ``policies``."""
+    return sorted((Path(policies) / "tasks").glob(f"mappo_task_{name}_seed*.pt"))
+
+
 def score_task(label: str, files: list[str], name: str, refs: dict[str, dict]) -> list[dict]:
     """:func:`score_policy` of trained policy ``files`` on one task, in a worker process."""
     import torch
@@ -318,8 +323,7 @@ def build(out: Path, quick: bool = False, workers: int | None = None) -> list[di
     points = [("generalist", [str(f) for f in files], t.name, refs[t.name])
               for t in tasks if files]
     # MAPPO trained on a task itself (train.sweep --task), scored on that task only
-    trained = {t.name: sorted((out / "policies" / "tasks").glob(f"mappo_task_{t.name}_seed*.pt"))
-               for t in tasks}
+    trained = {t.name: task_policies(out / "policies", t.name) for t in tasks}
     points += [(TASK_TRAINED, [str(f) for f in found], name, refs[name])
                for name, found in trained.items() if found]
     if points:

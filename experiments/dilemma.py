@@ -36,11 +36,12 @@ PRESET = "meanfield"
 REWARDS = ("team", "individual")
 
 
-def _policies(policies: Path, algo: str, r_int: float, reward: str) -> list[Path]:
+def policy_files(policies: Path, algo: str, r_int: float, reward: str) -> list[Path]:
+    """The training seeds of ``algo`` at ``r_int`` with ``reward`` in ``policies``."""
     from train.sweep import run_name
 
     prefix = run_name(algo, PRESET, r_int, 0, reward).removesuffix("0")  # ..._seed
-    return sorted(policies.glob(prefix + "*.pt"))
+    return sorted(Path(policies).glob(prefix + "*.pt"))
 
 
 def _row(base: dict, name: str, reward: str, results: list, seeds: list[str]) -> dict:
@@ -75,7 +76,7 @@ def point(r_int: float, policies: Path, runs: int = EVAL_RUNS[PRESET],
                                  ("optimal fixed", OptimalFixed()))]
     for algo in ALGOS:
         for reward in REWARDS:
-            files = _policies(policies, algo, r_int, reward)
+            files = policy_files(policies, algo, r_int, reward)
             if files:
                 results = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED)
                            for f in files]

@@ -136,12 +136,17 @@ def walkers_experiment(runs: int = RUNS, seed: int = SEED, cache: str | None = N
     return rows
 
 
+def policy_files(policies: Path) -> list[Path]:
+    """The policies trained on cylinder10 in ``policies`` (its ``cylinder10`` folder)."""
+    return sorted((Path(policies) / "cylinder10").glob("*.pt"))
+
+
 def learned_rows(runs: int = RUNS, seed: int = SEED, policies: Path = Path("results/policies")) -> list[dict]:
     """The MAPPO policies trained on cylinder10 (``python -m train.sweep --preset
     cylinder10``), every seed pooled, on the same runs as the baselines."""
     from train.policy import LearnedPolicy
 
-    files = sorted((Path(policies) / "cylinder10").glob("*.pt"))
+    files = policy_files(policies)
     by_algo: dict[str, list] = {}
     for f in files:
         by_algo.setdefault(f.name.split("_")[0], []).append(f)

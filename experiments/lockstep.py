@@ -62,6 +62,14 @@ def lockstep_points() -> tuple[float, ...]:
     return tuple(out)
 
 
+def policy_files(policies: Path, algo: str, r_int: float) -> list[Path]:
+    """The training seeds of ``algo`` at ``r_int`` on ``paper_abm`` in ``policies``."""
+    from train.sweep import run_name
+
+    pattern = run_name(algo, PRESET, r_int, 0).removesuffix("0") + "*.pt"  # ..._seed*
+    return sorted(Path(policies).glob(pattern))
+
+
 def _baselines(cfg, search_cache: str | None) -> dict:
     from baselines import AdaptiveSwitching, IndividualSwitching, OnGrid
 
@@ -95,15 +103,13 @@ def point(r_int: float, policies: Path, runs: int = RUNS, search_cache: str | No
     import torch
 
     from train.policy import LearnedPolicy
-    from train.sweep import run_name
 
     torch.set_num_threads(1)
     short = make_config(PRESET, r_int=r_int, **(fields or {}))
     long = short.replace(T=long_T)
     groups = {name: ([policy], []) for name, policy in _baselines(short, search_cache).items()}
     for algo in ALGOS:
-        files = sorted(Path(policies).glob(run_name(algo, PRESET, r_int, 0).removesuffix("0")
-                                           + "*.pt"))
+        files = policy_files(policies, algo, r_int)
         if files:
             groups[algo] = ([LearnedPolicy(f) for f in files],
                             [f.stem.rsplit("_seed", 1)[1] for f in files])
