@@ -162,6 +162,13 @@ class SwarmConfig:
     (the average of the rate so far while t << tau_memory). A longer view of the
     interaction rate than the window gives, without a longer window for the other rates.
     None: no such column."""
+    memory_gossip: bool = False
+    """With ``tau_memory``: two robots that meet also share their memories, each taking
+    the mean of the two (a robot with several meetings in one step the mean of its own
+    and its partners' memories), after the step's own counts enter them. The swarm then
+    averages its robots' estimates of r_int instead of each robot keeping its own; the
+    dynamics are unchanged, as under ``tau_memory`` alone. False: each robot's memory is
+    its own meetings only."""
     # --- the spatial model (paper section 6); read only by the "drift" loss and "spatial"
     # interactions, which replay the robots' trajectories on a cylinder
     trajectories: str | None = None
@@ -231,6 +238,12 @@ class SwarmConfig:
                 raise ValueError(
                     f"tau_memory={self.tau_memory!r} out of range: must be >= dt={self.dt!r}"
                 )
+        if not isinstance(self.memory_gossip, bool):
+            raise ValueError(f"memory_gossip={self.memory_gossip!r} out of range: "
+                             f"must be True or False")
+        if self.memory_gossip and self.tau_memory is None:
+            raise ValueError("memory_gossip=True shares the robots' memories of their "
+                             "interaction rate: give tau_memory too")
         self._check_initial_pl()
         _check_choice(self, "reward", REWARDS)
         _check_choice(self, "initial_state", INITIAL_STATES)

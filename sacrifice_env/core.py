@@ -126,6 +126,7 @@ class Simulator:
         # tau_memory: each step's all-interactions rate enters an exponential average
         # with weight _mem_a; observed, it is divided by the weight the steps so far hold
         self._mem_a = None if cfg.tau_memory is None else -math.expm1(-cfg.dt / cfg.tau_memory)
+        self._gossip = cfg.memory_gossip
         self._n_steps = cfg.n_steps
         self._dt_over_T = 1.0 / cfg.n_steps
         self._team = cfg.reward == "team"
@@ -421,9 +422,9 @@ class Simulator:
 
         # 3. interactions
         if draws.ev_a.shape[1] > 0:
-            counts = self._interact(s, dr, draws)
+            counts, pairs = self._interact(s, dr, draws)
         else:
-            counts = None
+            counts, pairs = None, None
 
         # 4. PL_dagger -> PL
         pd = s.mode == PL_DAGGER
@@ -452,6 +453,8 @@ class Simulator:
             s.rate_memory.mul_(1.0 - self._mem_a)
             if counts is not None:
                 s.rate_memory.add_(counts[:, 0], alpha=self._mem_a / self.cfg.dt)
+            if self._gossip and pairs is not None:
+                self._share_memories(s, *pairs)
         s.t += 1
         if draws.estimate is not None:  # what the robots' next observation measures
             s.estimate_noise.copy_(draws.estimate)
@@ -479,9 +482,20 @@ class Simulator:
             reward = productive.to(torch.float64).mul_(self._dt_over_T)
         return StepResult(reward=reward, truncated=s.t >= self._n_steps, code=code)
 
-    def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws) -> torch.Tensor:
+    @staticmethod
+    def _share_memories(s: SwarmState, ends: torch.Tensor, partner: torch.Tensor) -> None:
+        """``memory_gossip``: each robot's memory becomes the mean of its own and those of
+        the robots it met this step (flat swarm * N + robot indices, each meeting seen from
+        both ends), all read before any is written."""
+        memory = s.rate_memory.view(-1)
+        total = memory.clone().index_add_(0, ends, memory.index_select(0, partner))
+        met = torch.ones_like(memory).index_add_(0, ends, torch.ones_like(ends, dtype=memory.dtype))
+        memory.copy_(total.div_(met))
+
+    def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws):
         """Apply the step's events; returns the (B, C, N) counts (all, effective, and with
-        observe_corrective a DR's meetings with a PL)."""
+        observe_corrective a DR's meetings with a PL) and the events' (ends, partners), flat
+        swarm * N + robot indices, each event seen from both of its robots."""
         B, N = s.batch_size, self.cfg.N
         # only the events that happen, on flat (swarm * N + robot) indices: in a sweep over
         # r_int most padded slots of the slow swarms are empty
@@ -523,7 +537,7 @@ class Simulator:
             s.err = torch.where(corrected, draws.fix, s.err)
             s.residual = torch.where(corrected, draws.fix, s.residual)
         s.age.masked_fill_(corrected, 0)
-        return counts[:, :-1]
+        return counts[:, :-1], (ends, partner)
 
     # --- the spatial model ---------------------------------------------------------------
     def positions(self, state: SwarmState) -> torch.Tensor:

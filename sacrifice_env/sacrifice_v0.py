@@ -52,8 +52,8 @@ Two options beyond the paper each append a column after those (``EXTRA_FIELDS``)
 it is a DR, per second over tau_window (the effective rate also counts PL_dagger robots,
 which correct no one, and keeps what the robot counted in its other modes), and
 ``tau_memory=S`` adds ``rate_all_memory``, its rate of all interactions under an
-exponential memory of S seconds (a weighted average of the rates since reset). Both are
-bounded by R.
+exponential memory of S seconds (a weighted average of the rates since reset), which
+robots that meet average between them under ``memory_gossip=True``. Both are bounded by R.
 
 The windowed rates divide the count by the time the window covers so far,
 min(t, tau_window); both are 0 at t = 0. Their bound R is finite and comes from the config

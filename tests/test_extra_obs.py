@@ -170,6 +170,91 @@ def test_memory_estimates_the_swarm_wide_rate_in_a_well_mixed_run():
     assert float(memory.std()) / expected == pytest.approx(1 / math.sqrt(20), rel=0.3)
 
 
+# --- memory_gossip: robots that meet share their memories ---------------------------------------
+@pytest.mark.parametrize("value", [1, 0, "True", None])
+def test_memory_gossip_takes_only_a_bool(value):
+    with pytest.raises(ValueError, match=r"memory_gossip=.* out of range: must be True or False"):
+        make_config(None, **BASE, tau_memory=10.0, memory_gossip=value)
+
+
+def test_memory_gossip_needs_a_memory():
+    with pytest.raises(ValueError, match="memory_gossip=True .* give tau_memory"):
+        make_config(None, **BASE, memory_gossip=True)
+
+
+def test_robots_that_meet_take_the_mean_of_their_memories():
+    # dt = 1, a = 1 - exp(-1 / tau). Step 1: robots 0 and 1 meet, both hold a (one meeting
+    # in a step of 1 s). Step 2: robots 1 and 2 meet: before sharing robot 1 holds
+    # (1 - a) a + a and robot 2 holds a; both then hold the mean, robot 0 keeps (1 - a) a.
+    # Step 3: robot 3 meets robots 0 and 4 in one step: it and they count one meeting, and
+    # it takes the mean of the three memories while 0 and 4 take the mean of theirs and its.
+    tau = 4.0
+    sim = make_sim(tau_memory=tau, memory_gossip=True)
+    a = 1.0 - math.exp(-1.0 / tau)
+    state = sim.init(1)
+
+    def observed(t):
+        return [m / (1.0 - (1.0 - a) ** t) for m in raw]
+
+    sim.apply(state, no_switch(sim), hand_draws(sim, [(0, 1)]))
+    raw = [a, a, 0, 0, 0, 0]
+    assert column(sim, state, "rate_all_memory") == pytest.approx(observed(1), rel=1e-5)
+    sim.apply(state, no_switch(sim), hand_draws(sim, [(1, 2)]))
+    shared = ((1 - a) * a + a + a) / 2
+    raw = [(1 - a) * a, shared, shared, 0, 0, 0]
+    assert column(sim, state, "rate_all_memory") == pytest.approx(observed(2), rel=1e-5)
+    sim.apply(state, no_switch(sim), hand_draws(sim, [(3, 0), (3, 4)]))
+    before = [(1 - a) * m + a * c for m, c in zip(raw, [1, 0, 0, 2, 1, 0])]
+    raw = [(before[0] + before[3]) / 2, before[1], before[2],
+           (before[3] + before[0] + before[4]) / 3, (before[4] + before[3]) / 2, before[5]]
+    assert column(sim, state, "rate_all_memory") == pytest.approx(observed(3), rel=1e-5,
+                                                                  abs=1e-7)
+
+
+def test_sharing_keeps_the_swarm_total_of_memories_when_meetings_are_pairs():
+    # one meeting a robot a step: sharing moves memory between robots and creates none
+    script = [[(0, 1)], [(1, 2), (3, 4)], [], [(2, 5)], [(0, 5), (1, 3)], [(4, 2)]]
+    plain, shared = make_sim(tau_memory=3.0), make_sim(tau_memory=3.0, memory_gossip=True)
+    states = plain.init(1), shared.init(1)
+    for events in script:
+        for sim, state in zip((plain, shared), states):
+            sim.apply(state, no_switch(sim), hand_draws(sim, events))
+        totals = [sum(column(sim, state, "rate_all_memory"))
+                  for sim, state in zip((plain, shared), states)]
+        assert totals[1] == pytest.approx(totals[0], rel=1e-5)
+
+
+def test_sharing_narrows_the_estimates_and_leaves_the_dynamics_alone():
+    # meanfield at r_int 0.7, memory 500 s, 64 swarms, the state after 750 s: each robot's
+    # own memory spreads by about 18% around its swarm's mean (Poisson counts of about 35
+    # meetings); shared, by under half that (7% measured). The mean is the same rate (within
+    # 1%: a robot in two meetings of one step takes a mean of three, which moves the total a
+    # little; 0.2% measured), and a run that does not read the memory is the same run step
+    # for step
+    cfg = make_config("meanfield", r_int=0.7, T=750.0, observe_corrective=True, tau_memory=500.0)
+    from baselines import IndividualSwitching
+
+    spreads, means, codes = [], [], []
+    for gossip in (False, True):
+        sim = Simulator(cfg.replace(memory_gossip=gossip))
+        g = torch.Generator().manual_seed(3)
+        state = sim.init(64, g)
+        rule = IndividualSwitching()
+        rule.reset(sim.cfg, 64, torch.Generator().manual_seed(4))
+        trace = []
+        for _ in range(cfg.n_steps):
+            trace.append(sim.step(state, rule.act(sim.observe(state)), g).code)
+        memory = sim.observe(state)[..., cfg.obs_fields.index("rate_all_memory")]
+        spreads.append(float((memory.std(dim=1) / memory.mean(dim=1)).mean()))
+        means.append(float(memory.mean()))
+        codes.append(torch.stack(trace))
+    assert spreads[0] == pytest.approx(0.18, rel=0.25)
+    assert spreads[1] < 0.5 * spreads[0]
+    assert means[1] == pytest.approx(means[0], rel=0.01)
+    assert means[0] == pytest.approx(2 * 0.7 / 30, rel=0.03)
+    assert torch.equal(codes[0], codes[1])
+
+
 # --- the environments' API checks ----------------------------------------------------------------
 def test_pettingzoo_env_with_both_columns_passes_parallel_api_test():
     with warnings.catch_warnings():
