@@ -16,7 +16,10 @@ paper's start):
 - ``generalist``: the committed generalist's seeds, which read the paper's columns only (the
   same runs as on the paper's config, since the options change no dynamics);
 - ``generalist_obs``: the generalist trained on the config with both options
-  (``python -m train.sweep --generalist``), where its policies are committed.
+  (``python -m train.sweep --generalist``), where its policies are committed;
+- ``regime_gossip``: ``regime`` again on the config with ``memory_gossip=True`` as well
+  (``GOSSIP``), where robots that meet share their memories, so that a swarm pools its
+  robots' estimates of r_int instead of each robot reading its own.
 """
 
 from __future__ import annotations
@@ -39,7 +42,9 @@ CROSSOVER = math.sqrt(0.7 * 1.0)
 RUNS = 256  # per policy (per training seed) and r_int
 GENERALIST_OBS = "generalist_obs"
 GENERALIST_OBS_GLOB = "mappo_meanfield_general_obs_seed*.pt"
-POLICIES = ("regime", GENERALIST, GENERALIST_OBS)
+REGIME_GOSSIP = "regime_gossip"
+GOSSIP = {"memory_gossip": True}  # on top of the step's fields, for REGIME_GOSSIP
+POLICIES = ("regime", GENERALIST, GENERALIST_OBS, REGIME_GOSSIP)
 
 
 def _points() -> tuple[float, ...]:
@@ -82,6 +87,8 @@ def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict) -> li
     for policy, paths in files.items():
         rows += [_row(evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED), optimum, policy,
                       Path(f).stem.rsplit("_seed", 1)[1]) for f in paths]
+    shared = cfg.replace(**GOSSIP)
+    rows.append(_row(evaluate(rule, shared, runs, seed=EVAL_SEED), optimum, REGIME_GOSSIP))
     return rows
 
 
@@ -100,7 +107,7 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
     fields = dict(FIELDS if fields is None else fields)
     points = tuple(_points() if points is None else points)
     for r_int in points:  # every point's config checked before anything runs
-        make_config("meanfield", r_int=r_int, **fields)
+        make_config("meanfield", r_int=r_int, **fields, **GOSSIP)
     if pools is None:
         cache = out / "feedback_search.csv"
         rules = pool_rules(str(cache) if cache.exists() else None)
@@ -120,7 +127,7 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
                           for r, rule in sorted(rules.items()))
     prov = (f"sacrifice reproduce (more observations): meanfield with {fields}, r_int in "
             f"{list(points)}; regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
-            f"pools {pool_text}; {GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
+            f"pools {pool_text}; {REGIME_GOSSIP} = regime with {GOSSIP} too; {GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
             f"{GENERALIST_OBS_GLOB} ({sum(map(len, files.values()))} policy files), one row a "
             f"training seed; {runs} runs each, seed {EVAL_SEED}, steady state = last half; "
             f"pl, pl_dagger, lost_dr: mean robots in each; commit {commit()}")
@@ -183,7 +190,9 @@ def readme_section(out: Path) -> list[str]:
         "(training seeds pooled). `regime` is `baselines.RegimeSwitching` (hedged individual "
         f"switching below an estimated r_int of {CROSSOVER:.3f}, the tables' feedback rules "
         "of r_int 1, 3 and 100 above it); `generalist` the committed generalist, which reads "
-        "the paper's columns only; `generalist_obs` the generalist trained with both.",
+        "the paper's columns only; `generalist_obs` the generalist trained with both; "
+        "`regime_gossip` the same rule where robots that meet also share those memories "
+        "(`memory_gossip=True`), so that the swarm pools its estimates of r_int.",
         "",
         "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
         "|---|" + "---|" * (len(points) + 1),

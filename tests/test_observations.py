@@ -26,12 +26,15 @@ def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
     policies = committed_policies(tmp_path / "policies", GENERALIST, GENERALIST_OBS)
     rows = obs.observations(tmp_path, runs=4, points=(0.5, 3.0), fields=FIELDS, pools=POOLS)
     assert [(r["policy"], r["r_int"]) for r in rows] == [
-        (p, r) for r in (0.5, 3.0) for p in ("regime", "generalist", "generalist_obs")]
+        (p, r) for r in (0.5, 3.0)
+        for p in ("regime", "generalist", "generalist_obs", "regime_gossip")]
     rule = RegimeSwitching({r: FeedbackSwitching(*p) for r, p in POOLS.items()}, obs.CROSSOVER)
     for r in rows:
         cfg = make_config("meanfield", r_int=r["r_int"], **FIELDS)
         if r["policy"] == "regime":
             alone = evaluate(rule, cfg, 4, seed=EVAL_SEED)
+        elif r["policy"] == "regime_gossip":
+            alone = evaluate(rule, cfg.replace(memory_gossip=True), 4, seed=EVAL_SEED)
         elif r["policy"] == "generalist":
             # it reads the paper's columns, and the options change no dynamics: its runs
             # are those of the paper's config
@@ -50,9 +53,10 @@ def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
     assert table[("regime", 0.5)][0] == pytest.approx(rows[0]["over_optimum"])
     section = "\n".join(obs.readme_section(tmp_path))
     assert f"| regime | {rows[0]['over_optimum']:.3f} ± " in section
-    assert "| generalist_obs |" in section
+    assert "| generalist_obs |" in section and "| regime_gossip |" in section
     text = (tmp_path / "observations.csv").read_text()
     assert "switch_rate=1 dr_below=0.005 pl_below=0.015" in text and "tau_memory" in text
+    assert "'memory_gossip': True" in text
     assert (tmp_path / "observations.png").stat().st_size > 0
 
 
