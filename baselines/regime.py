@@ -92,6 +92,30 @@ class RegimeSwitching(Policy):
         feedback &= ~below & (u < self._p.to(device)[pool])
         return individual | feedback
 
+    def rates(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, N) float32: each robot's switching rate (1/s) under this rule, 0 where it
+        keeps its mode; :meth:`act` switches with probability 1 - exp(-rate dt) a step.
+        Needs :meth:`reset` (for the config's columns and N), not its generator."""
+        check_obs(obs)
+        if self._generator is None:
+            raise RuntimeError("RegimeSwitching.rates() called before reset(cfg, B, generator)")
+        device = obs.device
+        r_hat = obs[..., self._memory] * self._half_n
+        pool = torch.bucketize(r_hat, self._edges.to(device))
+        corrective = obs[..., self._corrective]
+        lost, pl = obs[..., LOST] > 0.5, obs[..., MODE_PL] > 0.5
+        below = r_hat < self.crossover
+        individual = below & ((lost & (corrective == 0)) | pl)
+        effective = obs[..., RATE_EFFECTIVE]
+        feedback = ((lost & (effective < self._dr.to(device)[pool]))
+                    | (pl & (effective < self._pl.to(device)[pool]))) & ~below
+        pool_rates = torch.tensor([r.switch_rate for r in self.pools.values()],
+                                  dtype=torch.float32, device=device)
+        zero = torch.zeros((), dtype=torch.float32, device=device)
+        return torch.where(individual, torch.tensor(self.switch_rate, dtype=torch.float32,
+                                                    device=device),
+                           torch.where(feedback, pool_rates[pool], zero))
+
     def __repr__(self) -> str:
         return (f"RegimeSwitching(pools={self.pools!r}, crossover={self.crossover!r}, "
                 f"switch_rate={self.switch_rate!r})")

@@ -119,6 +119,18 @@ class Args:
     all on one seed of their own (common random numbers, so that iterations differ by their
     actors and not by their draws), and pick by that score instead of the evaluation's
     (0: by the evaluation's). The log keeps both"""
+    imitate: str = ""
+    """start the actor from a hand-designed rule instead of from --switch-prior: the
+    literal of a dict {"pools": {r_int: (switch_rate, dr_below, pl_below), ...},
+    "crossover": r} naming a baselines.RegimeSwitching, which the untrained actor is fit
+    to by behaviour cloning on the rule's own episodes of the training env before the
+    first iteration (train/imitate.py). "" (default): no such start"""
+    imitate_epochs: int = 15
+    """with --imitate, passes of the fit over the rule's episodes"""
+    critic_warmup: int = 0
+    """iterations at the start of the run that train the critic alone, the actor as it
+    starts (with --imitate, so that the first updates of the cloned actor are made with a
+    critic of its values rather than an untrained one)"""
     tensorboard: bool = False
     """also log every row to TensorBoard, under out/tb"""
     checkpoint_every: int = 5
@@ -154,7 +166,7 @@ def decision_steps(args: Args, dt: float) -> int:
 LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
                "action_mask": False, "select": "last", "advantage_norm": "batch",
                "reward_scale": "none", "lr_schedule": "constant",
-               "actor_drop": []}
+               "actor_drop": [], "imitate": "", "imitate_epochs": 15, "critic_warmup": 0}
 
 
 def saved_args(saved: dict, path) -> Args:

@@ -109,15 +109,24 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
     parsed = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
     args = Args(**parsed)
     for name in ("num_envs", "total_iters", "epochs", "minibatch", "hidden", "checkpoint_every",
-                 "eval_runs"):
+                 "eval_runs", "imitate_epochs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.select_runs < 0:
         parser.error("--select-runs must be >= 0")
     if args.select_runs and args.select != "best":
         parser.error("--select-runs needs --select best (it scores the candidates of that choice)")
-    if args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0:
-        parser.error("--eval-every, --train-T and --decision-every must be >= 0")
+    if (args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0
+            or args.critic_warmup < 0):
+        parser.error("--eval-every, --train-T, --decision-every and --critic-warmup must be "
+                     ">= 0")
+    if args.imitate:
+        from .imitate import parse as parse_imitate
+
+        try:
+            parse_imitate(args.imitate)
+        except ValueError as err:
+            parser.error(str(err))
     if args.select == "best" and not args.eval_every:
         parser.error("--select best needs --eval-every > 0 (it picks among the evaluations)")
     if not 0 < args.switch_prior < 1:
@@ -146,6 +155,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         actor_columns(cfg.obs_fields, args.actor_drop)
     except ValueError as err:
         parser.error(f"--actor-drop: {err}")
+    if args.imitate and not {"rate_corrective", "rate_all_memory"} <= set(cfg.obs_fields):
+        parser.error("--imitate clones baselines.RegimeSwitching, which reads rate_corrective "
+                     "and rate_all_memory: give --set observe_corrective=True and --set "
+                     "tau_memory=S")
     if cfg.obs_fields != train_cfg.obs_fields:
         parser.error("--train-set: the training config's observations "
                      f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "
@@ -204,6 +217,12 @@ def train(args: Args) -> list[dict]:
     env = SacrificeEnv(batch_size=args.num_envs, config=train_cfg, decision_steps=per_decision,
                        reward_scale=args.reward_scale)
     actor, critic = build_modules(cfg.N, args, cfg.window, train_cfg.obs_fields)
+    if args.imitate and not args.resume:  # a resumed run's actor comes from its checkpoint
+        from .imitate import clone, parse
+
+        history = clone(actor, parse(args.imitate), train_cfg, args.num_envs, per_decision,
+                        args.imitate_epochs, args.seed)
+        print(json.dumps({"imitate_cross_entropy": history}))
     loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=args.clip,
                        entropy_coeff=args.entropy,
                        normalize_advantage=args.advantage_norm == "batch")
@@ -291,7 +310,9 @@ def train(args: Args) -> list[dict]:
         for _ in range(args.epochs):
             for _ in range(max(1, frames // buffer.batch_size)):
                 values = loss(buffer.sample())
-                total = values["loss_objective"] + values["loss_critic"] + values["loss_entropy"]
+                total = values["loss_critic"]
+                if it >= args.critic_warmup:  # else the actor stays as it starts
+                    total = total + values["loss_objective"] + values["loss_entropy"]
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
                 optim.step()
