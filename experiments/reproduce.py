@@ -475,7 +475,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `policies/mappo_meanfield_general_obs_seed*`, `observations.csv`, "
         "`observations.png` | `meanfield` with the observation columns beyond the paper's "
         "(`observe_corrective`, `tau_memory`): `baselines.RegimeSwitching` and the "
-        "generalist trained on them, beside the committed generalist |",
+        "generalist trained on them, beside the committed generalist, and the rule again "
+        "where robots that meet share their memories (`memory_gossip`) |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
