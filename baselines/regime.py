@@ -73,32 +73,13 @@ class RegimeSwitching(Policy):
         self._pl = torch.tensor([r.pl_below for r in rules], dtype=torch.float32)
         self._p_individual = -math.expm1(-self.switch_rate * cfg.dt)
 
-    def act(self, obs: torch.Tensor) -> torch.Tensor:
+    def _who_switches(self, obs: torch.Tensor):
+        """(individual, feedback, pool): the robots the individual mode would switch at
+        ``switch_rate``, those the feedback rule of pool ``pool`` (an index into ``pools``)
+        would switch at its rate, each robot's pool."""
         check_obs(obs)
         if self._generator is None:
-            raise RuntimeError("RegimeSwitching.act() called before reset(cfg, B, generator)")
-        device = obs.device
-        r_hat = obs[..., self._memory] * self._half_n
-        pool = torch.bucketize(r_hat, self._edges.to(device))
-        corrective = obs[..., self._corrective]
-        lost, pl = obs[..., LOST] > 0.5, obs[..., MODE_PL] > 0.5
-        below = r_hat < self.crossover
-        u = torch.rand(obs.shape[:2], generator=self._generator,
-                       device=self._generator.device).to(device)
-        individual = below & ((lost & (corrective == 0)) | pl) & (u < self._p_individual)
-        effective = obs[..., RATE_EFFECTIVE]
-        feedback = ((lost & (effective < self._dr.to(device)[pool]))
-                    | (pl & (effective < self._pl.to(device)[pool])))
-        feedback &= ~below & (u < self._p.to(device)[pool])
-        return individual | feedback
-
-    def rates(self, obs: torch.Tensor) -> torch.Tensor:
-        """(B, N) float32: each robot's switching rate (1/s) under this rule, 0 where it
-        keeps its mode; :meth:`act` switches with probability 1 - exp(-rate dt) a step.
-        Needs :meth:`reset` (for the config's columns and N), not its generator."""
-        check_obs(obs)
-        if self._generator is None:
-            raise RuntimeError("RegimeSwitching.rates() called before reset(cfg, B, generator)")
+            raise RuntimeError("RegimeSwitching called before reset(cfg, B, generator)")
         device = obs.device
         r_hat = obs[..., self._memory] * self._half_n
         pool = torch.bucketize(r_hat, self._edges.to(device))
@@ -108,12 +89,26 @@ class RegimeSwitching(Policy):
         individual = below & ((lost & (corrective == 0)) | pl)
         effective = obs[..., RATE_EFFECTIVE]
         feedback = ((lost & (effective < self._dr.to(device)[pool]))
-                    | (pl & (effective < self._pl.to(device)[pool]))) & ~below
+                    | (pl & (effective < self._pl.to(device)[pool])))
+        return individual, feedback & ~below, pool
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        individual, feedback, pool = self._who_switches(obs)
+        u = torch.rand(obs.shape[:2], generator=self._generator,
+                       device=self._generator.device).to(obs.device)
+        return ((individual & (u < self._p_individual))
+                | (feedback & (u < self._p.to(obs.device)[pool])))
+
+    def rates(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, N) float32: each robot's switching rate (1/s) under this rule, 0 where it
+        keeps its mode; :meth:`act` switches with probability 1 - exp(-rate dt) a step.
+        Needs :meth:`reset` (for the config's columns and N), not its generator's draws."""
+        individual, feedback, pool = self._who_switches(obs)
         pool_rates = torch.tensor([r.switch_rate for r in self.pools.values()],
-                                  dtype=torch.float32, device=device)
-        zero = torch.zeros((), dtype=torch.float32, device=device)
+                                  dtype=torch.float32, device=obs.device)
+        zero = torch.zeros((), dtype=torch.float32, device=obs.device)
         return torch.where(individual, torch.tensor(self.switch_rate, dtype=torch.float32,
-                                                    device=device),
+                                                    device=obs.device),
                            torch.where(feedback, pool_rates[pool], zero))
 
     def __repr__(self) -> str:

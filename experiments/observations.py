@@ -127,7 +127,8 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
                           for r, rule in sorted(rules.items()))
     prov = (f"sacrifice reproduce (more observations): meanfield with {fields}, r_int in "
             f"{list(points)}; regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
-            f"pools {pool_text}; {REGIME_GOSSIP} = regime with {GOSSIP} too; {GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
+            f"pools {pool_text}; {REGIME_GOSSIP} = regime with {GOSSIP} too; "
+            f"{GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
             f"{GENERALIST_OBS_GLOB} ({sum(map(len, files.values()))} policy files), one row a "
             f"training seed; {runs} runs each, seed {EVAL_SEED}, steady state = last half; "
             f"pl, pl_dagger, lost_dr: mean robots in each; commit {commit()}")

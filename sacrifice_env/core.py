@@ -489,7 +489,8 @@ class Simulator:
         both ends), all read before any is written."""
         memory = s.rate_memory.view(-1)
         total = memory.clone().index_add_(0, ends, memory.index_select(0, partner))
-        met = torch.ones_like(memory).index_add_(0, ends, torch.ones_like(ends, dtype=memory.dtype))
+        ones = torch.ones_like(ends, dtype=memory.dtype)
+        met = torch.ones_like(memory).index_add_(0, ends, ones)
         memory.copy_(total.div_(met))
 
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws):

@@ -73,7 +73,7 @@ def test_regime_rates_are_the_rates_its_actions_switch_at():
 
 
 def test_the_rates_need_reset_first():
-    with pytest.raises(RuntimeError, match=r"rates\(\) called before reset"):
+    with pytest.raises(RuntimeError, match="RegimeSwitching called before reset"):
         rule().rates(torch.zeros((1, 2, 11)))
 
 
