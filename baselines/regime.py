@@ -68,6 +68,7 @@ class RegimeSwitching(Policy):
         rates = torch.tensor(list(self.pools), dtype=torch.float64)
         self._edges = (rates[1:] * rates[:-1]).sqrt().to(torch.float32)  # geometric midpoints
         rules = list(self.pools.values())
+        self._rates = torch.tensor([r.switch_rate for r in rules], dtype=torch.float32)
         self._p = torch.tensor([-math.expm1(-r.switch_rate * cfg.dt) for r in rules])
         self._dr = torch.tensor([r.dr_below for r in rules], dtype=torch.float32)
         self._pl = torch.tensor([r.pl_below for r in rules], dtype=torch.float32)
@@ -104,12 +105,8 @@ class RegimeSwitching(Policy):
         keeps its mode; :meth:`act` switches with probability 1 - exp(-rate dt) a step.
         Needs :meth:`reset` (for the config's columns and N), not its generator's draws."""
         individual, feedback, pool = self._who_switches(obs)
-        pool_rates = torch.tensor([r.switch_rate for r in self.pools.values()],
-                                  dtype=torch.float32, device=obs.device)
-        zero = torch.zeros((), dtype=torch.float32, device=obs.device)
-        return torch.where(individual, torch.tensor(self.switch_rate, dtype=torch.float32,
-                                                    device=obs.device),
-                           torch.where(feedback, pool_rates[pool], zero))
+        rates = torch.where(feedback, self._rates.to(obs.device)[pool], 0.0)
+        return rates.masked_fill_(individual, self.switch_rate)
 
     def __repr__(self) -> str:
         return (f"RegimeSwitching(pools={self.pools!r}, crossover={self.crossover!r}, "

@@ -454,7 +454,7 @@ class Simulator:
             if counts is not None:
                 s.rate_memory.add_(counts[:, 0], alpha=self._mem_a / self.cfg.dt)
             if self._gossip and pairs is not None:
-                self._share_memories(s, *pairs)
+                self._share_memories(s, *pairs, met=counts[:, 0])
         s.t += 1
         if draws.estimate is not None:  # what the robots' next observation measures
             s.estimate_noise.copy_(draws.estimate)
@@ -483,15 +483,15 @@ class Simulator:
         return StepResult(reward=reward, truncated=s.t >= self._n_steps, code=code)
 
     @staticmethod
-    def _share_memories(s: SwarmState, ends: torch.Tensor, partner: torch.Tensor) -> None:
+    def _share_memories(s: SwarmState, ends: torch.Tensor, partner: torch.Tensor,
+                        met: torch.Tensor) -> None:
         """``memory_gossip``: each robot's memory becomes the mean of its own and those of
         the robots it met this step (flat swarm * N + robot indices, each meeting seen from
-        both ends), all read before any is written."""
+        both ends; ``met`` (B, N) the step's meetings of each robot, its count of all
+        interactions), all read before any is written."""
         memory = s.rate_memory.view(-1)
         total = memory.clone().index_add_(0, ends, memory.index_select(0, partner))
-        ones = torch.ones_like(ends, dtype=memory.dtype)
-        met = torch.ones_like(memory).index_add_(0, ends, ones)
-        memory.copy_(total.div_(met))
+        memory.copy_(total.div_(met.reshape(-1).to(memory.dtype).add_(1.0)))
 
     def _interact(self, s: SwarmState, dr: torch.Tensor, draws: Draws):
         """Apply the step's events; returns the (B, C, N) counts (all, effective, and with

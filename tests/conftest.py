@@ -123,6 +123,23 @@ def switch_of(sim: Simulator, robots: Sequence[int], B: int = 1) -> torch.Tensor
     return s
 
 
+def regime_obs(rows, N: int = 30) -> torch.Tensor:
+    """(1, n, OBS_DIM + 2) observations of a ``meanfield`` config of N robots with both
+    options beyond the paper's columns, one robot per row: (state, rate_effective,
+    rate_corrective, rate_all_memory), state one of "dr", "lost", "pd", "pl"."""
+    fields = make_config("meanfield", N=N, observe_corrective=True, tau_memory=100.0).obs_fields
+    obs = torch.zeros((1, len(rows), len(fields)))
+    for i, (state, effective, corrective, memory) in enumerate(rows):
+        obs[0, i, fields.index("lost")] = float(state == "lost")
+        obs[0, i, fields.index("mode_DR")] = float(state in ("lost", "dr"))
+        obs[0, i, fields.index("mode_PL")] = float(state == "pl")
+        obs[0, i, fields.index("mode_PL_dagger")] = float(state == "pd")
+        obs[0, i, fields.index("rate_effective")] = effective
+        obs[0, i, fields.index("rate_corrective")] = corrective
+        obs[0, i, fields.index("rate_all_memory")] = memory
+    return obs
+
+
 # --- snapshots and comparisons --------------------------------------------------------------
 def snapshot(state: SwarmState) -> dict[str, torch.Tensor]:
     """A deep copy of every field of a core state."""

@@ -13,7 +13,7 @@ import torch
 from pettingzoo.test import parallel_api_test
 from torchrl.envs.utils import check_env_specs
 
-from conftest import hand_draws, no_switch, set_robot, switch_of
+from conftest import hand_draws, no_switch, regime_obs, set_robot, switch_of
 from sacrifice_env import EXTRA_FIELDS, OBS_DIM, OBS_FIELDS, TYPE_FIELDS, Simulator, make_config
 from sacrifice_env.config import observation_fields
 from sacrifice_env.sacrifice_v0 import parallel_env
@@ -306,22 +306,6 @@ def test_the_paper_baselines_run_on_the_wider_observations_as_on_the_paper_ones(
 
 
 # --- RegimeSwitching, the rule that reads both columns ----------------------------------------
-def regime_obs(rows):
-    """(1, n, OBS_DIM + 2) observations of a config with both options: one robot per row
-    (state, rate_effective, rate_corrective, rate_all_memory)."""
-    fields = make_config("meanfield", observe_corrective=True, tau_memory=100.0).obs_fields
-    obs = torch.zeros((1, len(rows), len(fields)))
-    for i, (state, effective, corrective, memory) in enumerate(rows):
-        obs[0, i, fields.index("lost")] = float(state == "lost")
-        obs[0, i, fields.index("mode_DR")] = float(state in ("lost", "dr"))
-        obs[0, i, fields.index("mode_PL")] = float(state == "pl")
-        obs[0, i, fields.index("mode_PL_dagger")] = float(state == "pd")
-        obs[0, i, fields.index("rate_effective")] = effective
-        obs[0, i, fields.index("rate_corrective")] = corrective
-        obs[0, i, fields.index("rate_all_memory")] = memory
-    return obs
-
-
 def sure_regime(crossover=0.8):
     from baselines import FeedbackSwitching, RegimeSwitching
 

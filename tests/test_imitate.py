@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from baselines import FeedbackSwitching, RegimeSwitching
-from baselines.base import LOST, MODE_DR, MODE_PL, RATE_EFFECTIVE
+from conftest import regime_obs
 from sacrifice_env import make_config
 from train.mappo import main as train_main
 from train.mappo import parse_args, train
@@ -29,31 +29,18 @@ def rule() -> RegimeSwitching:
     return RegimeSwitching({r: FeedbackSwitching(*p) for r, p in POOLS.items()}, 0.8)
 
 
-def hand_obs(cfg, rows) -> torch.Tensor:
-    """(1, n, F) observations, one robot a row: (lost, mode, rate_effective,
-    rate_corrective, r_hat), where r_hat = rate_all_memory * N / 2."""
-    fields = cfg.obs_fields
-    obs = torch.zeros((1, len(rows), len(fields)))
-    for i, (lost, mode, effective, corrective, r_hat) in enumerate(rows):
-        obs[0, i, LOST] = float(lost)
-        obs[0, i, MODE_PL if mode == "PL" else MODE_DR] = 1.0
-        obs[0, i, RATE_EFFECTIVE] = effective
-        obs[0, i, fields.index("rate_corrective")] = corrective
-        obs[0, i, fields.index("rate_all_memory")] = r_hat * 2.0 / cfg.N
-    return obs
-
-
-# (lost, mode, effective, corrective, r_hat) and the rule's rate (1/s)
+# (state, rate_effective, rate_corrective, r_hat) and the rule's rate (1/s); N = 30 robots,
+# r_hat = rate_all_memory * N / 2
 CASES = [
-    ((False, "DR", 0.0, 0.0, 0.3), 0.0),    # not lost: keeps
-    ((True, "DR", 0.0, 0.0, 0.3), 4.0),     # lost below the crossover, no PL met: individual
-    ((True, "DR", 0.02, 0.02, 0.3), 0.0),   # ... but it met a PL: waits
-    ((False, "PL", 0.0, 0.0, 0.3), 4.0),    # a PL below the crossover switches back
-    ((True, "DR", 0.0, 0.0, 1.2), 1.0),     # lost above it, met nobody: the pool of r_int 1
-    ((True, "DR", 0.01, 0.01, 1.2), 0.0),   # ... met a PL: waits
-    ((False, "PL", 0.005, 0.0, 1.2), 1.0),  # a PL of the pool that met few DRs switches back
-    ((False, "PL", 0.05, 0.0, 1.2), 0.0),   # ... one that met many stays
-    ((True, "DR", 0.005, 0.0, 2.5), 0.1),   # the pool of r_int 3
+    (("dr", 0.0, 0.0, 0.3), 0.0),       # not lost: keeps
+    (("lost", 0.0, 0.0, 0.3), 4.0),     # lost below the crossover, no PL met: individual
+    (("lost", 0.02, 0.02, 0.3), 0.0),   # ... but it met a PL: waits
+    (("pl", 0.0, 0.0, 0.3), 4.0),       # a PL below the crossover switches back
+    (("lost", 0.0, 0.0, 1.2), 1.0),     # lost above it, met nobody: the pool of r_int 1
+    (("lost", 0.01, 0.01, 1.2), 0.0),   # ... met a PL: waits
+    (("pl", 0.005, 0.0, 1.2), 1.0),     # a PL of the pool that met few DRs switches back
+    (("pl", 0.05, 0.0, 1.2), 0.0),      # ... one that met many stays
+    (("lost", 0.005, 0.0, 2.5), 0.1),   # the pool of r_int 3
 ]
 
 
@@ -61,7 +48,8 @@ def test_regime_rates_are_the_rates_its_actions_switch_at():
     cfg = make_config("meanfield", N=30, **WIDE)
     policy = rule()
     policy.reset(cfg, 1, torch.Generator().manual_seed(0))
-    obs = hand_obs(cfg, [c for c, _ in CASES])
+    obs = regime_obs([(state, eff, corr, r_hat * 2.0 / cfg.N)
+                      for (state, eff, corr, r_hat), _ in CASES])
     assert policy.rates(obs)[0].tolist() == pytest.approx([r for _, r in CASES])
     # 4,000 steps of each robot: the switching frequency within 4.5 binomial sigmas of
     # 1 - exp(-rate dt), and exactly 0 where the rate is 0
