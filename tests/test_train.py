@@ -545,6 +545,12 @@ def test_evaluation_at_several_r_int_scores_the_mean_fraction_and_selects_by_it(
         steady.steady_summary.mean / float(optimum))
 
 
+def test_a_repeated_eval_r_int_adds_its_rates():
+    args = parse_args(EASY + ["--eval-every", "1", "--eval-r-int", "3", "30",
+                              "--eval-r-int", "10"])
+    assert args.eval_r_int == [3.0, 30.0, 10.0]
+
+
 @pytest.mark.parametrize("argv, message", [
     (EASY + ["--eval-r-int", "1"], "--eval-r-int needs --eval-every"),
     (EASY + ["--eval-every", "1", "--eval-r-int", "-1"], "r_int=-1.0 out of range"),

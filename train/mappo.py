@@ -89,8 +89,10 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
             parser.add_argument(flag, choices=sorted(PRESETS), default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         elif f.name == "eval_r_int":
-            parser.add_argument(flag, type=float, nargs="+", default=None, metavar="R",
-                                help=_help(f.name))
+            # "extend": a repeated flag adds its rates to the earlier ones' instead of
+            # silently replacing them
+            parser.add_argument(flag, type=float, nargs="+", action="extend", default=None,
+                                metavar="R", help=_help(f.name))
         elif f.name in ("set", "train_set", "actor_drop"):
             parser.add_argument(flag, action="append", default=None,
                                 metavar="FIELD" if f.name == "actor_drop" else "FIELD=VALUE",
