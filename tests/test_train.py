@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -207,6 +210,36 @@ def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
         assert cfg.obs_fields[-2:] == ("rate_corrective", "rate_all_memory")
         assert cfg.tau_memory == 500.0
     assert run_name("mappo", "meanfield", GENERAL_OBS, 1) == "mappo_meanfield_general_obs_seed1"
+
+
+def test_the_gossip_generalist_clones_the_rule_the_observations_step_simulates(tmp_path):
+    """The third generalist trains with memory_gossip, from a clone of exactly the
+    RegimeSwitching that experiments.observations builds from the committed tables'
+    feedback rules, and is otherwise the wider observations' run with its own learning
+    rate and bonus."""
+    from experiments.observations import CROSSOVER, pool_rules
+    from train.imitate import rule
+    from train.mappo import _configs
+    from train.sweep import GENERAL_GOSSIP, GENERAL_OBS, R_INT, point_argv, run_name
+
+    gossip = parse_args(point_argv("mappo", "meanfield", GENERAL_GOSSIP, 1, tmp_path / "g"))
+    wide = parse_args(point_argv("mappo", "meanfield", GENERAL_OBS, 1, tmp_path / "o"))
+    assert gossip.set == [*wide.set, "memory_gossip=True"]
+    assert gossip.train_set == wide.train_set == ["r_int_range=(0.01,100)"]
+    assert (gossip.lr, gossip.entropy, gossip.imitate_epochs, gossip.critic_warmup,
+            gossip.advantage_norm) == (1e-4, 0.001, 60, 5, "swarm")
+    assert gossip.eval_r_int == list(R_INT["meanfield"])
+    assert (gossip.select, gossip.select_by, gossip.select_runs) == ("best", "worst", 32)
+    cloned = rule(ast.literal_eval(gossip.imitate))
+    tables = pool_rules(str(Path(__file__).resolve().parents[1] / "results"
+                            / "feedback_search.csv"))
+    assert cloned.crossover == pytest.approx(CROSSOVER, rel=1e-15)
+    assert {r: repr(p) for r, p in cloned.pools.items()} == {
+        r: repr(p) for r, p in tables.items()}
+    for cfg in _configs(gossip):
+        assert cfg.memory_gossip and cfg.tau_memory == 500.0
+    assert (run_name("mappo", "meanfield", GENERAL_GOSSIP, 2)
+            == "mappo_meanfield_general_gossip_seed2")
 
 
 def test_learned_policy_checks_its_robot_count(trained):
@@ -543,6 +576,30 @@ def test_evaluation_at_several_r_int_scores_the_mean_fraction_and_selects_by_it(
     optimum = analytic_optimum(cfg.N, cfg.r_L, 30.0, cfg.tau_p).productivity
     assert rows[chosen - 1]["eval_rint30"] == pytest.approx(
         steady.steady_summary.mean / float(optimum))
+
+
+def test_select_by_worst_picks_the_highest_floor_and_never_a_warm_up_actor(tmp_path):
+    args = EASY + ["--set", "T=1.0", "--eval-every", "1", "--eval-runs", "2", "--lr", "3e-2",
+                   "--eval-r-int", "3", "30", "--total-iters", "4", "--select", "best",
+                   "--select-by", "worst", "--critic-warmup", "1", "--out", str(tmp_path)]
+    rows = train(parse_args(args))
+    for row in rows:
+        assert row["eval_worst"] == min(row["eval_rint3"], row["eval_rint30"])
+    # iteration 1 trains the critic alone: its actor is the start, whatever its score
+    floors = [r["eval_worst"] for r in rows[1:]]
+    chosen = floors.index(max(floors)) + 2
+    assert [r["selected"] for r in rows] == [int(r["iteration"] == chosen) for r in rows]
+    assert torch.load(tmp_path / "policy.pt", weights_only=False)["iteration"] == chosen
+
+
+@pytest.mark.parametrize("extra", [
+    ["--select-by", "worst", "--eval-every", "1", "--select", "best"],  # no --eval-r-int
+    ["--select-by", "worst", "--eval-every", "1", "--eval-r-int", "3"],  # --select last
+])
+def test_select_by_worst_needs_rates_and_a_choice(extra, capsys):
+    with pytest.raises(SystemExit):
+        parse_args(EASY + extra)
+    assert "--select-by worst needs --select best and --eval-r-int" in capsys.readouterr().err
 
 
 def test_a_repeated_eval_r_int_adds_its_rates():

@@ -13,6 +13,7 @@ from . import files
 OBS_SCALES = ("count", "log1p")
 CRITIC_INPUTS = ("mean", "concat", "agent")
 SELECTIONS = ("last", "best")
+SELECT_BY = ("mean", "worst")
 LR_SCHEDULES = ("constant", "linear")
 ADVANTAGE_NORMS = ("batch", "swarm")
 
@@ -119,6 +120,11 @@ class Args:
     all on one seed of their own (common random numbers, so that iterations differ by their
     actors and not by their draws), and pick by that score instead of the evaluation's
     (0: by the evaluation's). The log keeps both"""
+    select_by: str = "mean"
+    """with --eval-r-int, what --select best compares over those rates: "mean" their mean
+    fraction of the optimum (the log's eval_score), "worst" the lowest (eval_worst), for a
+    policy whose target is a floor at every rate. --select best never picks an actor of
+    the --critic-warmup iterations, which is the one the run started from"""
     imitate: str = ""
     """start the actor from a hand-designed rule instead of from --switch-prior: the
     literal of a dict {"pools": {r_int: (switch_rate, dr_below, pl_below), ...},
@@ -166,7 +172,8 @@ def decision_steps(args: Args, dt: float) -> int:
 LEGACY_ARGS = {"obs_scale": "log1p", "train_set": [], "critic_input": "concat",
                "action_mask": False, "select": "last", "advantage_norm": "batch",
                "reward_scale": "none", "lr_schedule": "constant",
-               "actor_drop": [], "imitate": "", "imitate_epochs": 15, "critic_warmup": 0}
+               "actor_drop": [], "imitate": "", "imitate_epochs": 15, "critic_warmup": 0,
+               "select_by": "mean"}
 
 
 def saved_args(saved: dict, path) -> Args:

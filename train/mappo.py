@@ -39,8 +39,8 @@ from sacrifice_env.outputs import unwritable, write_atomic
 from sacrifice_env.torchrl_env import REWARD_SCALES, SacrificeEnv, check_reward_scale
 
 from . import files
-from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, LR_SCHEDULES, OBS_SCALES, SELECTIONS, Args,
-                   decision_steps, saved_args)
+from .args import (ADVANTAGE_NORMS, CRITIC_INPUTS, LR_SCHEDULES, OBS_SCALES, SELECT_BY,
+                   SELECTIONS, Args, decision_steps, saved_args)
 from .networks import actor_columns, build_modules
 
 # torchrl 0.14 registers the policy's transforms with the env unless told not to; 0.11 (the
@@ -98,10 +98,11 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
                                 metavar="FIELD" if f.name == "actor_drop" else "FIELD=VALUE",
                                 help=_help(f.name))
         elif f.name in ("obs_scale", "critic_input", "select", "advantage_norm", "reward_scale",
-                        "lr_schedule"):
+                        "lr_schedule", "select_by"):
             choices = {"obs_scale": OBS_SCALES, "critic_input": CRITIC_INPUTS,
                        "select": SELECTIONS, "advantage_norm": ADVANTAGE_NORMS,
-                       "reward_scale": REWARD_SCALES, "lr_schedule": LR_SCHEDULES}[f.name]
+                       "reward_scale": REWARD_SCALES, "lr_schedule": LR_SCHEDULES,
+                       "select_by": SELECT_BY}[f.name]
             parser.add_argument(flag, choices=choices, default=f.default,
                                 help=f"{_help(f.name)} (default {f.default})")
         else:
@@ -118,6 +119,9 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         parser.error("--select-runs must be >= 0")
     if args.select_runs and args.select != "best":
         parser.error("--select-runs needs --select best (it scores the candidates of that choice)")
+    if args.select_by != "mean" and not (args.select == "best" and args.eval_r_int):
+        parser.error("--select-by worst needs --select best and --eval-r-int (it compares the "
+                     "evaluations' lowest fraction over those rates)")
     if (args.eval_every < 0 or args.train_T < 0 or args.decision_every < 0
             or args.critic_warmup < 0):
         parser.error("--eval-every, --train-T, --decision-every and --critic-warmup must be "
@@ -335,8 +339,9 @@ def train(args: Args) -> list[dict]:
                / train_seconds, "seconds": collect_seconds + train_seconds}
         if args.eval_every and ((it + 1) % args.eval_every == 0 or it + 1 == args.total_iters):
             row.update(_evaluation(actor, cfg, args, it + 1), **baseline)
-            score = _selection_score(row)
-            if best is None or score > best["score"]:
+            score = _selection_score(row, args.select_by)
+            # an actor of the critic's warm-up is the start, not a candidate of the training
+            if it + 1 > args.critic_warmup and (best is None or score > best["score"]):
                 best = {"iteration": it + 1, "score": score,
                         "actor": copy.deepcopy(actor.state_dict())}
         rows.append(row)
@@ -430,15 +435,18 @@ def _score(policy, cfg, args: Args, runs: int, seed: int, prefix: str) -> dict:
             steady = evaluate(policy, point, runs, seed=seed)
             optimum = analytic_optimum(point.N, point.r_L, r_int, point.tau_p).productivity
             fractions[f"{prefix}_rint{r_int:g}"] = steady.steady_summary.mean / float(optimum)
-        row.update(fractions, **{f"{prefix}_score": sum(fractions.values()) / len(fractions)})
+        row.update(fractions, **{f"{prefix}_score": sum(fractions.values()) / len(fractions),
+                                 f"{prefix}_worst": min(fractions.values())})
     return row
 
 
-def _selection_score(row: dict) -> float:
+def _selection_score(row: dict, by: str = "mean") -> float:
     """What --select best compares: the --select-runs score where there is one, else the
-    periodic evaluation's (the mean fraction over --eval-r-int, or the steady state)."""
+    periodic evaluation's (over --eval-r-int the mean fraction, or with ``by`` "worst" the
+    lowest; else the steady state)."""
+    score = "worst" if by == "worst" else "score"
     for prefix in ("select", "eval"):
-        for key in (f"{prefix}_score", f"{prefix}_steady"):
+        for key in (f"{prefix}_{score}", f"{prefix}_steady"):
             if key in row:
                 return row[key]
     raise KeyError("no evaluation in this row")

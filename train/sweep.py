@@ -19,8 +19,10 @@ on its own points, use a 2-core machine best; a single run alone goes faster on 
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
 are ``mappo_meanfield_general_seed<s>`` (``mappo_meanfield_general_obs_seed<s>`` on the
-config with the observation columns beyond the paper's); the individual-reward runs of the
-sacrifice dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of
+config with the observation columns beyond the paper's,
+``mappo_meanfield_general_gossip_seed<s>`` with ``memory_gossip`` as well, started from a
+clone of ``baselines.RegimeSwitching``); the individual-reward runs of the sacrifice
+dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of
 the suite are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the
 trained policies is part of ``sacrifice reproduce`` (``experiments.learned``,
 ``experiments.hardware``, ``experiments.dilemma``, ``experiments.observations`` and
@@ -96,6 +98,34 @@ GENERALIST_OBS = {
     "meanfield": [*GENERALIST["meanfield"], "--set", "observe_corrective=True",
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
+
+# The generalist a third time, on that config with memory_gossip as well (robots that meet
+# share their memories, so that a swarm pools its estimate of r_int; the dynamics are the
+# paper's), started from the hand rule that reads that estimate (issue #11): the actor is
+# first fit to baselines.RegimeSwitching as experiments.observations builds it (the
+# learned tables' feedback rules at r_int 1, 3 and 100, results/feedback_search.csv, and
+# the crossover sqrt(0.7 * 1)) by behaviour cloning, 60 passes (at the default 15 the
+# clone reaches 0.798 of the optimum at r_int 1, at 60 0.940; 128 runs of seed 1001), then
+# MAPPO moves it. Measured on seed 0 and not kept: from scratch 0.714 at r_int 1; from the
+# clone at train.mappo's lr 1e-3 and the entropy bonus 0.01, the crossover moved back and
+# forth between evaluations and the last actors fell to 0.53-0.70 at 0.5-0.7; at 3e-4
+# (linear schedule) and 0.001, 0.929 at worst; at 1e-4 and 0.001, 0.952. At 1e-4 the last
+# actors of seeds 1 and 2 still drifted, to 0.725 at r_int 1 and 0.812 at 0.7, so the
+# actor kept is the one with the highest worst point over the sweep's r_int, each scored
+# on 32 runs of one seed of its own (README "More observations").
+GENERAL_GOSSIP = "general_gossip"
+IMITATED = {"pools": {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08),
+                      100.0: (0.1, 0.04, 0.24)},
+            "crossover": 0.7 ** 0.5}
+GENERALIST_GOSSIP = {
+    "meanfield": [*GENERALIST_OBS["meanfield"], "--set", "memory_gossip=True",
+                  "--imitate", repr(IMITATED), "--imitate-epochs", "60", "--critic-warmup", "5",
+                  "--advantage-norm", "swarm", "--lr", "1e-4", "--entropy", "0.001",
+                  "--eval-r-int", *(f"{r:g}" for r in R_INT["meanfield"]), "--eval-every", "5",
+                  "--select", "best", "--select-by", "worst", "--select-runs", "32"],
+}
+
+GENERALISTS = (GENERAL, GENERAL_OBS, GENERAL_GOSSIP)
 
 # The entropy bonus by the regime of the point (issue #11): ten times the shared one (0.01
 # against train.mappo's 0.001) where the point's analytic optimum is individual switching
@@ -188,6 +218,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST[preset]]
     if r_int == GENERAL_OBS:
         return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST_OBS[preset]]
+    if r_int == GENERAL_GOSSIP:
+        return [*RECIPE[preset], *SHARED, *COMMON, *GENERALIST_GOSSIP[preset]]
     if reward == INDIVIDUAL:
         return [*RECIPE[preset], *SHARED, *COMMON, *DILEMMA_FLAGS[algo]]
     flags = [*(RECIPE | SPATIAL)[preset], *SHARED, *COMMON]
@@ -203,7 +235,7 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
 
 def run_name(algo: str, preset: str, r_int: float | str | None, seed: int,
              reward: str = "team") -> str:
-    if r_int in (GENERAL, GENERAL_OBS):
+    if r_int in GENERALISTS:
         return f"{algo}_{preset}_{r_int}_seed{seed}"
     if _task_of(r_int) is not None:
         return f"{algo}_task_{_task_of(r_int)}_seed{seed}"
@@ -217,7 +249,7 @@ def point_argv(algo: str, preset: str, r_int: float | str | None, seed: int, out
                extra: list[str] = (), reward: str = "team") -> list[str]:
     """train.mappo's command line for one point of the sweep, its run written to ``out``."""
     argv = ["--preset", preset, "--seed", str(seed), "--out", str(out)]
-    if r_int is not None and r_int not in (GENERAL, GENERAL_OBS) and _task_of(r_int) is None:
+    if r_int is not None and r_int not in GENERALISTS and _task_of(r_int) is None:
         argv += ["--set", f"r_int={r_int!r}"]
     argv += [*settings(algo, preset, r_int, reward), *extra]
     if algo == "ippo":
@@ -285,8 +317,8 @@ def main(argv=None) -> int:
                         help="only these r_int values of the grid")
     parser.add_argument("--generalist", action="store_true",
                         help="only the generalists (one MAPPO policy for every r_int, on the "
-                             "paper's observations and on the config with the two columns "
-                             "beyond them)")
+                             "paper's observations, on the config with the two columns "
+                             "beyond them, and on that config with memory_gossip)")
     parser.add_argument("--task", nargs="+", metavar="NAME", choices=TASK_RUNS, default=None,
                         help="only MAPPO on these tasks of the suite (choices: "
                              f"{', '.join(TASK_RUNS)}), in results/policies/tasks/")
@@ -330,6 +362,9 @@ def main(argv=None) -> int:
                    for s in args.seeds if "mappo" in (args.algo or ALGOS)]
         points += [("mappo", p, GENERAL_OBS, s, "team") for p in presets if p in GENERALIST_OBS
                    for s in args.seeds if "mappo" in (args.algo or ALGOS)]
+        points += [("mappo", p, GENERAL_GOSSIP, s, "team") for p in presets
+                   if p in GENERALIST_GOSSIP for s in args.seeds
+                   if "mappo" in (args.algo or ALGOS)]
     if args.r_int is None and "mappo" in (args.algo or ALGOS):
         from sacrifice_env.tasks import task
 
@@ -340,7 +375,7 @@ def main(argv=None) -> int:
         parser.error("--generalist, --dilemma and --task each select a part of the sweep: "
                      "give one")
     if args.generalist:
-        points = [pt for pt in points if pt[2] in (GENERAL, GENERAL_OBS)]
+        points = [pt for pt in points if pt[2] in GENERALISTS]
     if args.dilemma:
         points = [pt for pt in points if pt[4] == INDIVIDUAL]
     if args.task is not None:
