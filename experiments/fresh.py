@@ -46,7 +46,8 @@ def reads(policies: Path) -> dict[str, list[Path]]:
         "lockstep.csv": [f for r_int in lockstep.lockstep_points() for algo in ALGOS
                          for f in lockstep.policy_files(policies, algo, r_int)],
         "mix.csv": generalist,
-        "observations.csv": generalist + sorted(policies.glob(observations.GENERALIST_OBS_GLOB)),
+        "observations.csv": generalist + sorted(policies.glob(observations.GENERALIST_OBS_GLOB))
+        + sorted(policies.glob(observations.GENERALIST_GOSSIP_GLOB)),
         "benchmark.csv": generalist + task_files,
         "benchmark_who_sacrifices.csv": generalist + task_files,
         "hardware.csv": hardware.policy_files(policies),

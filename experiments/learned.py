@@ -520,7 +520,8 @@ def training_costs(policies: Path) -> dict[str, dict]:
     for log in sorted(Path(policies).glob("*.log.csv")):
         algo, preset = log.name.split("_rint")[0].split("_seed")[0].split("_", 1)
         rows = read_csv(log)
-        name = f"{algo} {preset.replace('_general_obs', ' generalist, more observations')}"
+        name = f"{algo} {preset.replace('_general_gossip', ' generalist, gossip')}"
+        name = name.replace('_general_obs', ' generalist, more observations')
         name = name.replace("_general", " generalist")
         if INDIVIDUAL_TAG in log.name:
             name += " individual reward"

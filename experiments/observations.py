@@ -19,7 +19,13 @@ paper's start):
   (``python -m train.sweep --generalist``), where its policies are committed;
 - ``regime_gossip``: ``regime`` again on the config with ``memory_gossip=True`` as well
   (``GOSSIP``), where robots that meet share their memories, so that a swarm pools its
-  robots' estimates of r_int instead of each robot reading its own.
+  robots' estimates of r_int instead of each robot reading its own;
+- ``generalist_gossip``: the generalist trained on that config (gossip too), its actor
+  first fit to ``regime`` by behaviour cloning (``train.sweep``'s ``GENERALIST_GOSSIP``),
+  evaluated on it, where its policies are committed. It is also evaluated on the held-up
+  seed of ``experiments.heldup`` (``HELDUP_SEED``), with ``HELDUP_RUNS`` runs a training
+  seed, the check every committed learned number gets (``heldup.csv`` covers the learned
+  tables' policies only).
 """
 
 from __future__ import annotations
@@ -34,17 +40,21 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
+from .heldup import HELDUP_SEED
 from .learned import EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
 
 FIELDS = {"observe_corrective": True, "tau_memory": 500.0}  # train.sweep's GENERALIST_OBS
 POOLS = (1.0, 3.0, 100.0)  # the sweep's points whose optimum is a pool of PLs
 CROSSOVER = math.sqrt(0.7 * 1.0)
 RUNS = 256  # per policy (per training seed) and r_int
+HELDUP_RUNS = 512  # the held-up runs of generalist_gossip, as heldup.csv has on meanfield
 GENERALIST_OBS = "generalist_obs"
 GENERALIST_OBS_GLOB = "mappo_meanfield_general_obs_seed*.pt"
 REGIME_GOSSIP = "regime_gossip"
 GOSSIP = {"memory_gossip": True}  # on top of the step's fields, for REGIME_GOSSIP
-POLICIES = ("regime", GENERALIST, GENERALIST_OBS, REGIME_GOSSIP)
+GENERALIST_GOSSIP = "generalist_gossip"  # evaluated on the config with GOSSIP
+GENERALIST_GOSSIP_GLOB = "mappo_meanfield_general_gossip_seed*.pt"
+POLICIES = ("regime", GENERALIST, GENERALIST_OBS, REGIME_GOSSIP, GENERALIST_GOSSIP)
 
 
 def _points() -> tuple[float, ...]:
@@ -61,19 +71,22 @@ def pool_rules(cache: str | None) -> dict:
     return {r: feedback_policy(make_config("meanfield", r_int=r), cache).policy for r in POOLS}
 
 
-def _row(result, optimum, policy: str, training_seed: str = "") -> dict:
+def _row(result, optimum, policy: str, training_seed: str = "", seed: int = EVAL_SEED) -> dict:
     steady = Summary.of(result.steady)
     robots = result.steady_occupancy * result.config.N  # AgentState order
-    return {"policy": policy, "training_seed": training_seed, "r_int": result.config.r_int,
+    return {"policy": policy, "training_seed": training_seed, "seed": seed,
+            "r_int": result.config.r_int,
             "optimum": optimum.productivity, "optimum_strategy": optimum.strategy,
             "steady_mean": steady.mean, "steady_std": steady.std, "steady_ci95": steady.ci95,
             "over_optimum": steady.mean / optimum.productivity, "pl": float(robots[3]),
             "pl_dagger": float(robots[2]), "lost_dr": float(robots[1]), "runs": result.runs}
 
 
-def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict) -> list[dict]:
+def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict,
+          heldup_runs: int = HELDUP_RUNS) -> list[dict]:
     """Every policy's rows at one r_int; ``pools`` {r_int: (switch_rate, dr_below,
-    pl_below)}, ``files`` {policy: [policy files]}."""
+    pl_below)}, ``files`` {policy: [policy files]}; ``generalist_gossip`` also on
+    ``heldup_runs`` runs of ``HELDUP_SEED``."""
     import torch
 
     from baselines import FeedbackSwitching, RegimeSwitching
@@ -83,18 +96,22 @@ def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict) -> li
     cfg = make_config("meanfield", r_int=r_int, **fields)
     optimum = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
     rule = RegimeSwitching({r: FeedbackSwitching(*p) for r, p in pools.items()}, CROSSOVER)
+    shared = cfg.replace(**GOSSIP)
     rows = [_row(evaluate(rule, cfg, runs, seed=EVAL_SEED), optimum, "regime")]
     for policy, paths in files.items():
-        rows += [_row(evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED), optimum, policy,
+        on = shared if policy == GENERALIST_GOSSIP else cfg
+        rows += [_row(evaluate(LearnedPolicy(f), on, runs, seed=EVAL_SEED), optimum, policy,
                       Path(f).stem.rsplit("_seed", 1)[1]) for f in paths]
-    shared = cfg.replace(**GOSSIP)
     rows.append(_row(evaluate(rule, shared, runs, seed=EVAL_SEED), optimum, REGIME_GOSSIP))
+    rows += [_row(evaluate(LearnedPolicy(f), shared, heldup_runs, seed=HELDUP_SEED), optimum,
+                  GENERALIST_GOSSIP, Path(f).stem.rsplit("_seed", 1)[1], HELDUP_SEED)
+             for f in files.get(GENERALIST_GOSSIP, [])]
     return rows
 
 
 def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None = None,
                  fields: dict | None = None, policies: Path | None = None,
-                 pools: dict | None = None) -> list[dict]:
+                 pools: dict | None = None, heldup_runs: int = HELDUP_RUNS) -> list[dict]:
     """Every policy at every point; write ``observations.csv`` and ``observations.png``.
     ``fields`` replaces ``FIELDS`` on top of the preset, ``pools`` ({r_int: (switch_rate,
     dr_below, pl_below)}) the cached feedback rules (tests); ``policies`` is the folder of
@@ -102,8 +119,9 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
     from baselines import FeedbackSwitching, RegimeSwitching
     from sacrifice_env.points import run_all
 
-    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
-        raise ValueError(f"runs={runs!r} out of range: must be an int >= 1")
+    for name, value in (("runs", runs), ("heldup_runs", heldup_runs)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name}={value!r} out of range: must be an int >= 1")
     fields = dict(FIELDS if fields is None else fields)
     points = tuple(_points() if points is None else points)
     for r_int in points:  # every point's config checked before anything runs
@@ -116,10 +134,11 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
     RegimeSwitching(rules, CROSSOVER)  # checks the pools' r_int before anything runs
     folder = Path(policies if policies is not None else out / "policies")
     files = {GENERALIST: sorted(map(str, folder.glob(GENERALIST_GLOB))),
-             GENERALIST_OBS: sorted(map(str, folder.glob(GENERALIST_OBS_GLOB)))}
+             GENERALIST_OBS: sorted(map(str, folder.glob(GENERALIST_OBS_GLOB))),
+             GENERALIST_GOSSIP: sorted(map(str, folder.glob(GENERALIST_GOSSIP_GLOB)))}
     files = {k: v for k, v in files.items() if v}
     start = time.perf_counter()
-    values = run_all(point, [(r, pools, files, runs, fields) for r in points],
+    values = run_all(point, [(r, pools, files, runs, fields, heldup_runs) for r in points],
                      what="observations point", job="more observations",
                      workers=os.cpu_count() or 1, desc="observation points")
     rows = [row for rows in values for row in rows]
@@ -129,8 +148,11 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
             f"{list(points)}; regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
             f"pools {pool_text}; {REGIME_GOSSIP} = regime with {GOSSIP} too; "
             f"{GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
-            f"{GENERALIST_OBS_GLOB} ({sum(map(len, files.values()))} policy files), one row a "
-            f"training seed; {runs} runs each, seed {EVAL_SEED}, steady state = last half; "
+            f"{GENERALIST_OBS_GLOB}, {GENERALIST_GOSSIP} (on the config with {GOSSIP}): "
+            f"{GENERALIST_GOSSIP_GLOB} ({sum(map(len, files.values()))} policy files), one row a "
+            f"training seed; {runs} runs each, seed {EVAL_SEED} (column seed), and "
+            f"{GENERALIST_GOSSIP} again on {heldup_runs} runs a training seed, seed "
+            f"{HELDUP_SEED}; steady state = last half; "
             f"pl, pl_dagger, lost_dr: mean robots in each; commit {commit()}")
     write_atomic(out / "observations.csv", csv_text(rows, prov))
     _figure(out, rows)
@@ -138,12 +160,14 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
     return rows
 
 
-def pooled(rows: list[dict]) -> dict:
+def pooled(rows: list[dict], seed: int = EVAL_SEED) -> dict:
     """{(policy, r_int): (mean ratio to the optimum, its 95% half-width)} over a policy's
-    training seeds (equal runs each, so the mean of their means)."""
+    training seeds (equal runs each, so the mean of their means), on the rows evaluated on
+    ``seed``."""
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r["policy"], float(r["r_int"])), []).append(r)
+        if int(r["seed"]) == seed:
+            groups.setdefault((r["policy"], float(r["r_int"])), []).append(r)
     out = {}
     for key, group in groups.items():
         optimum = float(group[0]["optimum"])
@@ -193,7 +217,10 @@ def readme_section(out: Path) -> list[str]:
         "of r_int 1, 3 and 100 above it); `generalist` the committed generalist, which reads "
         "the paper's columns only; `generalist_obs` the generalist trained with both; "
         "`regime_gossip` the same rule where robots that meet also share those memories "
-        "(`memory_gossip=True`), so that the swarm pools its estimates of r_int.",
+        "(`memory_gossip=True`), so that the swarm pools its estimates of r_int; "
+        "`generalist_gossip` the generalist trained and evaluated with that sharing as well, "
+        "its actor first fit to `regime` by behaviour cloning (`train.sweep`'s "
+        "`GENERALIST_GOSSIP`).",
         "",
         "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
         "|---|" + "---|" * (len(points) + 1),
@@ -202,4 +229,44 @@ def readme_section(out: Path) -> list[str]:
         ratios = [table[(p, r)] for r in points]
         lines.append(f"| {p} | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
                      + f" | {min(m for m, _ in ratios):.3f} |")
+    held = pooled(rows, HELDUP_SEED)
+    if all((GENERALIST_GOSSIP, r) in held for r in points):
+        ratios = [held[(GENERALIST_GOSSIP, r)] for r in points]
+        heldup_runs = next(r["runs"] for r in rows if int(r["seed"]) == HELDUP_SEED)
+        lines.append(f"| {GENERALIST_GOSSIP}, held up (seed {HELDUP_SEED}, {heldup_runs} runs "
+                     "a training seed) | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
+                     + f" | {min(m for m, _ in ratios):.3f} |")
     return lines
+
+
+def gossip_targets(out: Path) -> str:
+    """The generalist's two `meanfield` targets, checked on ``generalist_gossip`` (the
+    generalist on the config beyond the paper with ``memory_gossip``), on this step's runs
+    and on its held-up runs; "" where either is missing. The adaptive rule's value at a
+    point is the learned tables' (``learned_meanfield.csv``; the options change no
+    dynamics, so its runs are those of the paper's config)."""
+    from .learned import read as read_table
+
+    path = out / "observations.csv"
+    if not path.exists() or not (out / "learned_meanfield.csv").exists():
+        return ""
+    rows = read_csv(path)
+    table = read_table(out, "meanfield")
+    sets = {"this step's runs": pooled(rows), "the held-up runs": pooled(rows, HELDUP_SEED)}
+    points = sorted({r for _, r in sets["this step's runs"]})
+    parts = []
+    for name, pool in sets.items():
+        if not all((GENERALIST_GOSSIP, r) in pool for r in points):
+            return ""
+        ratios = {r: pool[(GENERALIST_GOSSIP, r)][0] for r in points}
+        means = {r: ratios[r] * float(table[(r, "adaptive")]["optimum"]) for r in points}
+        above = [r for r in points
+                 if means[r] > float(table[(r, "adaptive")]["sim_steady_mean"])]
+        worst = min(points, key=ratios.get)
+        parts.append(f"on {name}, at 0.90 of the optimum or more at "
+                     f"{sum(v >= 0.90 for v in ratios.values())} of {len(points)} points "
+                     f"(worst {ratios[worst]:.3f}, r_int {worst:g}) and above the simulated "
+                     f"adaptive rule at {len(above)} of {len(points)}")
+    return (f"The generalist's `meanfield` targets for `{GENERALIST_GOSSIP}`, whose robots "
+            "see more than the paper's and share their memories (so not the paper's "
+            "generalist, whose targets the scorecard checks): " + "; ".join(parts) + ".")

@@ -17,7 +17,8 @@
   switchers mixed by hand into a pool near the crossover, what a rule that reads the regime
   from its own rates pays there.
 - More observations (``observations.csv``, ``observations.png``; not with ``--quick``):
-  the hand rule and the generalist on the config with the columns beyond the paper's.
+  the hand rule and the generalists on the config with the columns beyond the paper's,
+  with and without ``memory_gossip``.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
@@ -472,11 +473,13 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "| `mix.csv`, `mix.png` | `meanfield` near the crossover with a share of the robots "
         "switching individually and the rest keeping a pool: what a swarm split between the "
         "two regimes loses |",
-        "| `policies/mappo_meanfield_general_obs_seed*`, `observations.csv`, "
+        "| `policies/mappo_meanfield_general_obs_seed*`, "
+        "`policies/mappo_meanfield_general_gossip_seed*`, `observations.csv`, "
         "`observations.png` | `meanfield` with the observation columns beyond the paper's "
         "(`observe_corrective`, `tau_memory`): `baselines.RegimeSwitching` and the "
-        "generalist trained on them, beside the committed generalist, and the rule again "
-        "where robots that meet share their memories (`memory_gossip`) |",
+        "generalist trained on them, beside the committed generalist, and the rule and a "
+        "generalist cloned from it where robots that meet share their memories "
+        "(`memory_gossip`), that generalist also on held-up runs |",
         "",
         "## Paper vs project (sections 4-5)",
         "",

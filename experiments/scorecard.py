@@ -172,4 +172,7 @@ def readme_section(out: Path) -> list[str]:
         met = (table is not None and table.met and (heldup is None or (held is not None and held.met)))
         lines.append(f"| {target.text} | {_cell(table, target.measure)} | "
                      f"{_cell(held, target.measure)} | {'yes' if met else 'no'} |")
-    return lines
+    from .observations import gossip_targets
+
+    beyond = gossip_targets(out)  # "" without the observations step's rows
+    return lines + (["", beyond + " See \"More observations\"."] if beyond else [])

@@ -14,6 +14,7 @@ FIELDS = {"T": 100.0, "observe_corrective": True, "tau_memory": 50.0}
 POOLS = {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08)}
 GENERALIST = "mappo_meanfield_general_seed1.pt"
 GENERALIST_OBS = "mappo_meanfield_general_obs_seed0.pt"
+GENERALIST_GOSSIP = "mappo_meanfield_general_gossip_seed2.pt"
 
 
 def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
@@ -23,11 +24,15 @@ def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
     from experiments.learned import EVAL_SEED
     from train.policy import LearnedPolicy
 
-    policies = committed_policies(tmp_path / "policies", GENERALIST, GENERALIST_OBS)
-    rows = obs.observations(tmp_path, runs=4, points=(0.5, 3.0), fields=FIELDS, pools=POOLS)
-    assert [(r["policy"], r["r_int"]) for r in rows] == [
-        (p, r) for r in (0.5, 3.0)
-        for p in ("regime", "generalist", "generalist_obs", "regime_gossip")]
+    policies = committed_policies(tmp_path / "policies", GENERALIST, GENERALIST_OBS,
+                                  GENERALIST_GOSSIP)
+    rows = obs.observations(tmp_path, runs=4, points=(0.5, 3.0), fields=FIELDS, pools=POOLS,
+                            heldup_runs=3)
+    assert [(r["policy"], r["r_int"], r["seed"]) for r in rows] == [
+        (p, r, seed) for r in (0.5, 3.0)
+        for p, seed in (("regime", 7), ("generalist", 7), ("generalist_obs", 7),
+                        ("generalist_gossip", 7), ("regime_gossip", 7),
+                        ("generalist_gossip", 101))]
     rule = RegimeSwitching({r: FeedbackSwitching(*p) for r, p in POOLS.items()}, obs.CROSSOVER)
     for r in rows:
         cfg = make_config("meanfield", r_int=r["r_int"], **FIELDS)
@@ -41,6 +46,10 @@ def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
             plain = make_config("meanfield", r_int=r["r_int"], T=FIELDS["T"])
             alone = evaluate(LearnedPolicy(policies / GENERALIST), plain, 4, seed=EVAL_SEED)
             assert r["training_seed"] == "1"
+        elif r["policy"] == "generalist_gossip":  # on the config it was trained on
+            alone = evaluate(LearnedPolicy(policies / GENERALIST_GOSSIP),
+                             cfg.replace(memory_gossip=True), r["runs"], seed=r["seed"])
+            assert r["training_seed"] == "2"
         else:
             alone = evaluate(LearnedPolicy(policies / GENERALIST_OBS), cfg, 4, seed=EVAL_SEED)
             assert r["training_seed"] == "0"
@@ -54,6 +63,11 @@ def test_the_observations_step_rows_are_the_policies_own_runs(tmp_path):
     section = "\n".join(obs.readme_section(tmp_path))
     assert f"| regime | {rows[0]['over_optimum']:.3f} ± " in section
     assert "| generalist_obs |" in section and "| regime_gossip |" in section
+    assert "| generalist_gossip |" in section
+    held = obs.pooled(rows, 101)
+    assert held[("generalist_gossip", 3.0)][0] == pytest.approx(rows[-1]["over_optimum"])
+    assert ("| generalist_gossip, held up (seed 101, 3 runs a training seed) | "
+            f"{rows[5]['over_optimum']:.3f} ± ") in section
     text = (tmp_path / "observations.csv").read_text()
     assert "switch_rate=1 dr_below=0.005 pl_below=0.015" in text and "tau_memory" in text
     assert "'memory_gossip': True" in text
@@ -84,3 +98,36 @@ def test_the_observations_step_refuses_bad_arguments_before_writing(tmp_path, kw
     with pytest.raises(ValueError, match=message):
         obs.observations(tmp_path, **{**options, **kwargs})
     assert not (tmp_path / "observations.csv").exists()
+
+
+def test_the_gossip_generalists_targets_count_its_points_on_both_sets_of_runs(tmp_path):
+    """The scorecard's sentence on generalist_gossip, from hand-made rows: one point above
+    0.90 and one below on the step's runs, both above on the held-up runs; the adaptive
+    rule's means are the committed learned table's."""
+    import shutil
+    from pathlib import Path
+
+    from experiments import observations as obs
+    from experiments.learned import read as read_table
+    from sacrifice_env.outputs import csv_text
+
+    assert obs.gossip_targets(tmp_path) == ""  # nothing to read
+    results = Path(__file__).resolve().parents[1] / "results"
+    shutil.copy(results / "learned_meanfield.csv", tmp_path)
+    table = read_table(tmp_path, "meanfield")
+    ratios = {(7, 0.5): 0.95, (7, 3.0): 0.85, (101, 0.5): 0.96, (101, 3.0): 0.97}
+    rows = []
+    for (seed, r_int), ratio in ratios.items():
+        optimum = float(table[(r_int, "adaptive")]["optimum"])
+        rows.append({"policy": "generalist_gossip", "training_seed": "0", "seed": seed,
+                     "r_int": r_int, "optimum": optimum, "steady_mean": ratio * optimum,
+                     "steady_ci95": 0.001, "runs": 4})
+    (tmp_path / "observations.csv").write_text(csv_text(rows, "hand-made"))
+    above = {seed: sum(ratios[(seed, r)] * float(table[(r, "adaptive")]["optimum"])
+                       > float(table[(r, "adaptive")]["sim_steady_mean"]) for r in (0.5, 3.0))
+             for seed in (7, 101)}
+    text = obs.gossip_targets(tmp_path)
+    assert ("on this step's runs, at 0.90 of the optimum or more at 1 of 2 points (worst "
+            f"0.850, r_int 3) and above the simulated adaptive rule at {above[7]} of 2") in text
+    assert ("on the held-up runs, at 0.90 of the optimum or more at 2 of 2 points (worst "
+            f"0.960, r_int 0.5) and above the simulated adaptive rule at {above[101]} of 2") in text
