@@ -225,17 +225,16 @@ def readme_section(out: Path) -> list[str]:
         "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
         "|---|" + "---|" * (len(points) + 1),
     ]
-    for p in policies:
-        ratios = [table[(p, r)] for r in points]
-        lines.append(f"| {p} | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
-                     + f" | {min(m for m, _ in ratios):.3f} |")
+    def line(name: str, ratios: list) -> str:
+        return (f"| {name} | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
+                + f" | {min(m for m, _ in ratios):.3f} |")
+
+    lines += [line(p, [table[(p, r)] for r in points]) for p in policies]
     held = pooled(rows, HELDUP_SEED)
     if all((GENERALIST_GOSSIP, r) in held for r in points):
-        ratios = [held[(GENERALIST_GOSSIP, r)] for r in points]
         heldup_runs = next(r["runs"] for r in rows if int(r["seed"]) == HELDUP_SEED)
-        lines.append(f"| {GENERALIST_GOSSIP}, held up (seed {HELDUP_SEED}, {heldup_runs} runs "
-                     "a training seed) | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
-                     + f" | {min(m for m, _ in ratios):.3f} |")
+        lines.append(line(f"{GENERALIST_GOSSIP}, held up (seed {HELDUP_SEED}, {heldup_runs} "
+                          "runs a training seed)", [held[(GENERALIST_GOSSIP, r)] for r in points]))
     return lines
 
 
@@ -259,9 +258,9 @@ def gossip_targets(out: Path) -> str:
         if not all((GENERALIST_GOSSIP, r) in pool for r in points):
             return ""
         ratios = {r: pool[(GENERALIST_GOSSIP, r)][0] for r in points}
-        means = {r: ratios[r] * float(table[(r, "adaptive")]["optimum"]) for r in points}
-        above = [r for r in points
-                 if means[r] > float(table[(r, "adaptive")]["sim_steady_mean"])]
+        adaptive = {r: table[(r, "adaptive")] for r in points}  # both ratios to one optimum
+        above = [r for r in points if ratios[r] > float(adaptive[r]["sim_steady_mean"])
+                 / float(adaptive[r]["optimum"])]
         worst = min(points, key=ratios.get)
         parts.append(f"on {name}, at 0.90 of the optimum or more at "
                      f"{sum(v >= 0.90 for v in ratios.values())} of {len(points)} points "
