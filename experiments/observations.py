@@ -26,6 +26,13 @@ paper's start):
   seed of ``experiments.heldup`` (``HELDUP_SEED``), with ``HELDUP_RUNS`` runs a training
   seed, the check every committed learned number gets (``heldup.csv`` covers the learned
   tables' policies only).
+
+The same five are also evaluated at the learned tables' ``paper_abm`` points (``ABM``),
+with the tables' runs there (``ABM_RUNS``, on both seeds), as fractions of the mean-field
+optimum, for the generalist's target on both presets. Nothing is retrained
+for it: the rule and the policies are ``meanfield``'s, whose r_int, thresholds and memory
+(``tau_memory``, longer than ``paper_abm``'s 200 s episode, where it is the mean of the rate
+so far) are in seconds, while ``paper_abm``'s tau_p is a tenth of ``meanfield``'s.
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
 from .heldup import HELDUP_SEED
-from .learned import EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
+from .learned import EVAL_RUNS, EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
 
 FIELDS = {"observe_corrective": True, "tau_memory": 500.0}  # train.sweep's GENERALIST_OBS
 POOLS = (1.0, 3.0, 100.0)  # the sweep's points whose optimum is a pool of PLs
@@ -55,12 +62,14 @@ GOSSIP = {"memory_gossip": True}  # on top of the step's fields, for REGIME_GOSS
 GENERALIST_GOSSIP = "generalist_gossip"  # evaluated on the config with GOSSIP
 GENERALIST_GOSSIP_GLOB = "mappo_meanfield_general_gossip_seed*.pt"
 POLICIES = ("regime", GENERALIST, GENERALIST_OBS, REGIME_GOSSIP, GENERALIST_GOSSIP)
+ABM = "paper_abm"
+ABM_RUNS = EVAL_RUNS[ABM]  # the learned tables' runs there, as heldup.csv has too
 
 
-def _points() -> tuple[float, ...]:
+def _points(preset: str = "meanfield") -> tuple[float, ...]:
     from train.sweep import R_INT
 
-    return R_INT["meanfield"]
+    return R_INT[preset]
 
 
 def pool_rules(cache: str | None) -> dict:
@@ -74,8 +83,8 @@ def pool_rules(cache: str | None) -> dict:
 def _row(result, optimum, policy: str, training_seed: str = "", seed: int = EVAL_SEED) -> dict:
     steady = Summary.of(result.steady)
     robots = result.steady_occupancy * result.config.N  # AgentState order
-    return {"policy": policy, "training_seed": training_seed, "seed": seed,
-            "r_int": result.config.r_int,
+    return {"preset": result.config.preset, "policy": policy, "training_seed": training_seed,
+            "seed": seed, "r_int": result.config.r_int,
             "optimum": optimum.productivity, "optimum_strategy": optimum.strategy,
             "steady_mean": steady.mean, "steady_std": steady.std, "steady_ci95": steady.ci95,
             "over_optimum": steady.mean / optimum.productivity, "pl": float(robots[3]),
@@ -83,9 +92,9 @@ def _row(result, optimum, policy: str, training_seed: str = "", seed: int = EVAL
 
 
 def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict,
-          heldup_runs: int = HELDUP_RUNS) -> list[dict]:
-    """Every policy's rows at one r_int; ``pools`` {r_int: (switch_rate, dr_below,
-    pl_below)}, ``files`` {policy: [policy files]}; ``generalist_gossip`` also on
+          heldup_runs: int = HELDUP_RUNS, preset: str = "meanfield") -> list[dict]:
+    """Every policy's rows at one r_int of ``preset``; ``pools`` {r_int: (switch_rate,
+    dr_below, pl_below)}, ``files`` {policy: [policy files]}; ``generalist_gossip`` also on
     ``heldup_runs`` runs of ``HELDUP_SEED``."""
     import torch
 
@@ -93,7 +102,7 @@ def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict,
     from train.policy import LearnedPolicy
 
     torch.set_num_threads(1)
-    cfg = make_config("meanfield", r_int=r_int, **fields)
+    cfg = make_config(preset, r_int=r_int, **fields)
     optimum = analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p)
     rule = RegimeSwitching({r: FeedbackSwitching(*p) for r, p in pools.items()}, CROSSOVER)
     shared = cfg.replace(**GOSSIP)
@@ -111,21 +120,26 @@ def point(r_int: float, pools: dict, files: dict, runs: int, fields: dict,
 
 def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None = None,
                  fields: dict | None = None, policies: Path | None = None,
-                 pools: dict | None = None, heldup_runs: int = HELDUP_RUNS) -> list[dict]:
-    """Every policy at every point; write ``observations.csv`` and ``observations.png``.
-    ``fields`` replaces ``FIELDS`` on top of the preset, ``pools`` ({r_int: (switch_rate,
-    dr_below, pl_below)}) the cached feedback rules (tests); ``policies`` is the folder of
-    the learned policies (default ``out / "policies"``)."""
+                 pools: dict | None = None, heldup_runs: int = HELDUP_RUNS,
+                 abm_points: tuple[float, ...] | None = None,
+                 abm_runs: int = ABM_RUNS) -> list[dict]:
+    """Every policy at every point (``points`` of ``meanfield``, ``abm_points`` of
+    ``paper_abm`` with ``abm_runs`` runs on both seeds); write ``observations.csv`` and
+    ``observations.png``. ``fields`` replaces ``FIELDS`` on top of the preset, ``pools``
+    ({r_int: (switch_rate, dr_below, pl_below)}) the cached feedback rules (tests);
+    ``policies`` is the folder of the learned policies (default ``out / "policies"``)."""
     from baselines import FeedbackSwitching, RegimeSwitching
     from sacrifice_env.points import run_all
 
-    for name, value in (("runs", runs), ("heldup_runs", heldup_runs)):
+    for name, value in (("runs", runs), ("heldup_runs", heldup_runs), ("abm_runs", abm_runs)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name}={value!r} out of range: must be an int >= 1")
     fields = dict(FIELDS if fields is None else fields)
     points = tuple(_points() if points is None else points)
-    for r_int in points:  # every point's config checked before anything runs
-        make_config("meanfield", r_int=r_int, **fields, **GOSSIP)
+    abm_points = tuple(_points(ABM) if abm_points is None else abm_points)
+    for preset, rates in (("meanfield", points), (ABM, abm_points)):
+        for r_int in rates:  # every point's config checked before anything runs
+            make_config(preset, r_int=r_int, **fields, **GOSSIP)
     if pools is None:
         cache = out / "feedback_search.csv"
         rules = pool_rules(str(cache) if cache.exists() else None)
@@ -138,14 +152,17 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
              GENERALIST_GOSSIP: sorted(map(str, folder.glob(GENERALIST_GOSSIP_GLOB)))}
     files = {k: v for k, v in files.items() if v}
     start = time.perf_counter()
-    values = run_all(point, [(r, pools, files, runs, fields, heldup_runs) for r in points],
-                     what="observations point", job="more observations",
+    jobs = [(r, pools, files, runs, fields, heldup_runs) for r in points]
+    jobs += [(r, pools, files, abm_runs, fields, abm_runs, ABM) for r in abm_points]
+    values = run_all(point, jobs, what="observations point", job="more observations",
                      workers=os.cpu_count() or 1, desc="observation points")
     rows = [row for rows in values for row in rows]
     pool_text = "; ".join(f"r_int {r:g}: {feedback_parameters(rule)}"
                           for r, rule in sorted(rules.items()))
     prov = (f"sacrifice reproduce (more observations): meanfield with {fields}, r_int in "
-            f"{list(points)}; regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
+            f"{list(points)}, and {ABM} with them at r_int in {list(abm_points)} "
+            f"({abm_runs} runs on both seeds, over the mean-field optimum); "
+            f"regime = baselines.RegimeSwitching, crossover {CROSSOVER:.4f}, "
             f"pools {pool_text}; {REGIME_GOSSIP} = regime with {GOSSIP} too; "
             f"{GENERALIST}: {GENERALIST_GLOB}, {GENERALIST_OBS}: "
             f"{GENERALIST_OBS_GLOB}, {GENERALIST_GOSSIP} (on the config with {GOSSIP}): "
@@ -160,13 +177,13 @@ def observations(out: Path, runs: int = RUNS, points: tuple[float, ...] | None =
     return rows
 
 
-def pooled(rows: list[dict], seed: int = EVAL_SEED) -> dict:
+def pooled(rows: list[dict], seed: int = EVAL_SEED, preset: str = "meanfield") -> dict:
     """{(policy, r_int): (mean ratio to the optimum, its 95% half-width)} over a policy's
-    training seeds (equal runs each, so the mean of their means), on the rows evaluated on
-    ``seed``."""
+    training seeds (equal runs each, so the mean of their means), on the rows of ``preset``
+    evaluated on ``seed``."""
     groups: dict = {}
     for r in rows:
-        if int(r["seed"]) == seed:
+        if int(r["seed"]) == seed and r["preset"] == preset:
             groups.setdefault((r["policy"], float(r["r_int"])), []).append(r)
     out = {}
     for key, group in groups.items():
@@ -180,19 +197,30 @@ def pooled(rows: list[dict], seed: int = EVAL_SEED) -> dict:
 def _figure(out: Path, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
-    table = pooled(rows)
-    points = sorted({r for _, r in table})
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for i, policy in enumerate(p for p in POLICIES if (p, points[0]) in table):
-        y = [table[(policy, r)][0] for r in points]
-        err = [table[(policy, r)][1] for r in points]
-        ax.errorbar(points, y, yerr=err, fmt="o-", color=f"C{i}", capsize=3, label=policy)
-    ax.axhline(0.9, color="grey", ls=":", lw=1)
-    ax.set_xscale("log")
-    ax.set_xlabel("r_int (1/s)")
-    ax.set_ylabel("steady productivity / optimum")
-    ax.set_title("rules that do not know r_int, with more observations")
-    ax.legend(fontsize=8)
+    tables = {preset: pooled(rows, preset=preset) for preset in ("meanfield", ABM)}
+    tables = {preset: table for preset, table in tables.items() if table}
+    fig, axes = plt.subplots(1, len(tables), figsize=(6.5 * len(tables), 4), squeeze=False)
+    for ax, (preset, table) in zip(axes[0], tables.items()):
+        points = sorted({r for _, r in table})
+        for i, policy in enumerate(POLICIES):
+            if (policy, points[0]) not in table:
+                continue
+            y = [table[(policy, r)][0] for r in points]
+            err = [table[(policy, r)][1] for r in points]
+            ax.errorbar(points, y, yerr=err, fmt="o-", color=f"C{i}", capsize=3, label=policy)
+        if (out / f"learned_{preset}.csv").exists():  # the target's reference
+            from .learned import read as read_table
+
+            learned = read_table(out, preset)
+            rule = [learned[(r, "adaptive")] for r in points]
+            ax.plot(points, [float(a["sim_steady_mean"]) / float(a["optimum"]) for a in rule],
+                    "k--", lw=1, label="adaptive (learned tables)")
+        ax.axhline(0.9, color="grey", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel("r_int (1/s)")
+        ax.set_ylabel("steady productivity / mean-field optimum")
+        ax.set_title(f"{preset}: rules that do not know r_int, more observations", fontsize=10)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, out / "observations.png")
     plt.close(fig)
@@ -204,7 +232,7 @@ def readme_section(out: Path) -> list[str]:
     table = pooled(rows)
     points = sorted({r for _, r in table})
     policies = [p for p in POLICIES if (p, points[0]) in table]
-    runs = rows[0]["runs"]
+    runs = next(r["runs"] for r in rows if r["preset"] == "meanfield")
     lines = [
         "## More observations (`observations.csv`, `observations.png`)",
         "",
@@ -229,43 +257,101 @@ def readme_section(out: Path) -> list[str]:
         return (f"| {name} | " + " | ".join(f"{m:.3f} ± {h:.3f}" for m, h in ratios)
                 + f" | {min(m for m, _ in ratios):.3f} |")
 
+    def held_up(preset: str, points: list) -> list[str]:
+        held = pooled(rows, HELDUP_SEED, preset)
+        if not all((GENERALIST_GOSSIP, r) in held for r in points):
+            return []
+        runs = next(r["runs"] for r in rows
+                    if int(r["seed"]) == HELDUP_SEED and r["preset"] == preset)
+        return [line(f"{GENERALIST_GOSSIP}, held up (seed {HELDUP_SEED}, {runs} runs a "
+                     "training seed)", [held[(GENERALIST_GOSSIP, r)] for r in points])]
+
     lines += [line(p, [table[(p, r)] for r in points]) for p in policies]
-    held = pooled(rows, HELDUP_SEED)
-    if all((GENERALIST_GOSSIP, r) in held for r in points):
-        heldup_runs = next(r["runs"] for r in rows if int(r["seed"]) == HELDUP_SEED)
-        lines.append(line(f"{GENERALIST_GOSSIP}, held up (seed {HELDUP_SEED}, {heldup_runs} "
-                          "runs a training seed)", [held[(GENERALIST_GOSSIP, r)] for r in points]))
+    lines += held_up("meanfield", points)
+    abm = pooled(rows, preset=ABM)
+    if not abm:
+        return lines
+    points = sorted({r for _, r in abm})
+    runs = next(r["runs"] for r in rows if r["preset"] == ABM)
+    tau_p = {preset: make_config(preset).tau_p for preset in ("meanfield", ABM)}
+    lines += [
+        "",
+        f"The same rules and policies at the `{ABM}` points (the options on top of it), "
+        f"{runs} runs per policy and training seed, seed {EVAL_SEED}, as fractions of the "
+        "mean-field optimum, beside the learned tables' simulated adaptive rule and best "
+        f"simulated baseline (`learned_{ABM}.csv`, the same seed and runs). None of them was "
+        f"made for `{ABM}`: their r_int, thresholds, rates and memory are `meanfield`'s, in "
+        f"seconds, while `{ABM}`'s tau_p is {tau_p[ABM]:g} s against {tau_p['meanfield']:g} "
+        "s, so its crossover between individual switching and a pool lies at a higher r_int.",
+        "",
+        "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
+        "|---|" + "---|" * (len(points) + 1),
+    ]
+    lines += [line(p, [abm[(p, r)] for r in points]) for p in POLICIES
+              if all((p, r) in abm for r in points)]
+    lines += held_up(ABM, points)
+    if (out / f"learned_{ABM}.csv").exists():
+        from .learned import best_baseline, read as read_table
+
+        learned = read_table(out, ABM)
+        for name, pick in (("adaptive (learned tables)", lambda r: learned[(r, "adaptive")]),
+                           ("best simulated baseline (learned tables)",
+                            lambda r: best_baseline(learned, r))):
+            picked = [pick(r) for r in points]
+            lines.append(line(name, [(float(row["sim_steady_mean"]) / float(row["optimum"]),
+                                      float(row["sim_steady_ci95"]) / float(row["optimum"]))
+                                     for row in picked]))
     return lines
 
 
 def gossip_targets(out: Path) -> str:
-    """The generalist's two `meanfield` targets, checked on ``generalist_gossip`` (the
-    generalist on the config beyond the paper with ``memory_gossip``), on this step's runs
-    and on its held-up runs; "" where either is missing. The adaptive rule's value at a
-    point is the learned tables' (``learned_meanfield.csv``; the options change no
-    dynamics, so its runs are those of the paper's config)."""
+    """The generalist's targets checked on ``generalist_gossip`` (the generalist on the
+    config beyond the paper with ``memory_gossip``), on this step's runs and on its held-up
+    runs: the two of ``meanfield``, and above the adaptive rule on ``paper_abm`` where that
+    preset's rows and table are there; "" where ``meanfield``'s are missing. The adaptive
+    rule's value at a point is the learned tables' (``learned_<preset>.csv``; the options
+    change no dynamics, so its runs are those of the paper's config)."""
     from .learned import read as read_table
 
     path = out / "observations.csv"
     if not path.exists() or not (out / "learned_meanfield.csv").exists():
         return ""
     rows = read_csv(path)
+
+    def ratios(pool: dict) -> dict | None:
+        points = sorted(r for p, r in pool if p == GENERALIST_GOSSIP)
+        return {r: pool[(GENERALIST_GOSSIP, r)][0] for r in points} or None
+
+    def adaptive(table: dict, points) -> dict:  # both ratios to one optimum
+        return {r: float(table[(r, "adaptive")]["sim_steady_mean"])
+                / float(table[(r, "adaptive")]["optimum"]) for r in points}
+
+    names = {EVAL_SEED: "this step's runs", HELDUP_SEED: "the held-up runs"}
     table = read_table(out, "meanfield")
-    sets = {"this step's runs": pooled(rows), "the held-up runs": pooled(rows, HELDUP_SEED)}
-    points = sorted({r for _, r in sets["this step's runs"]})
     parts = []
-    for name, pool in sets.items():
-        if not all((GENERALIST_GOSSIP, r) in pool for r in points):
+    for seed, name in names.items():
+        got = ratios(pooled(rows, seed))
+        if got is None:
             return ""
-        ratios = {r: pool[(GENERALIST_GOSSIP, r)][0] for r in points}
-        adaptive = {r: table[(r, "adaptive")] for r in points}  # both ratios to one optimum
-        above = [r for r in points if ratios[r] > float(adaptive[r]["sim_steady_mean"])
-                 / float(adaptive[r]["optimum"])]
-        worst = min(points, key=ratios.get)
+        rule = adaptive(table, got)
+        worst = min(got, key=got.get)
         parts.append(f"on {name}, at 0.90 of the optimum or more at "
-                     f"{sum(v >= 0.90 for v in ratios.values())} of {len(points)} points "
-                     f"(worst {ratios[worst]:.3f}, r_int {worst:g}) and above the simulated "
-                     f"adaptive rule at {len(above)} of {len(points)}")
-    return (f"The generalist's `meanfield` targets for `{GENERALIST_GOSSIP}`, whose robots "
-            "see more than the paper's and share their memories (so not the paper's "
-            "generalist, whose targets the scorecard checks): " + "; ".join(parts) + ".")
+                     f"{sum(v >= 0.90 for v in got.values())} of {len(got)} points "
+                     f"(worst {got[worst]:.3f}, r_int {worst:g}) and above the simulated "
+                     f"adaptive rule at {sum(got[r] > rule[r] for r in got)} of {len(got)}")
+    text = (f"The generalist's targets for `{GENERALIST_GOSSIP}`, whose robots see more "
+            "than the paper's and share their memories (so not the paper's generalist, "
+            "whose targets the scorecard checks), on `meanfield`: " + "; ".join(parts))
+    abm = {seed: ratios(pooled(rows, seed, ABM)) for seed in names}
+    if None in abm.values() or not (out / f"learned_{ABM}.csv").exists():
+        return text + "."
+    table = read_table(out, ABM)
+    parts = []
+    for seed, got in abm.items():
+        rule = adaptive(table, got)
+        worst = min(got, key=lambda r: got[r] / rule[r])
+        parts.append(f"at {sum(got[r] > rule[r] for r in got)} of {len(got)} points on "
+                     f"{names[seed]} (worst / adaptive {got[worst] / rule[worst]:.3f}, "
+                     f"r_int {worst:g})")
+    return (text + f". On `{ABM}`, where it was not trained, above the simulated adaptive "
+            "rule " + " and ".join(parts) + ".")

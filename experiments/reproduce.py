@@ -18,7 +18,7 @@
   from its own rates pays there.
 - More observations (``observations.csv``, ``observations.png``; not with ``--quick``):
   the hand rule and the generalists on the config with the columns beyond the paper's,
-  with and without ``memory_gossip``.
+  with and without ``memory_gossip``, on ``meanfield`` and at ``paper_abm``'s points.
 - The optimum over all policies of the ``meanfield`` count MDP (``count_mdp``), certified:
   ``certified_optimum.csv``, ``fig_certified_policy.png``.
 - Section 6.2's sensitivity to the geometry the project chose (sensing range, detection
@@ -479,7 +479,8 @@ def write_readme(out: Path, timings: dict[str, float]) -> None:
         "(`observe_corrective`, `tau_memory`): `baselines.RegimeSwitching` and the "
         "generalist trained on them, beside the committed generalist, and the rule and a "
         "generalist cloned from it where robots that meet share their memories "
-        "(`memory_gossip`), that generalist also on held-up runs |",
+        "(`memory_gossip`), that generalist also on held-up runs; all of them also at "
+        "the `paper_abm` points |",
         "",
         "## Paper vs project (sections 4-5)",
         "",
