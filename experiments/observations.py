@@ -194,6 +194,21 @@ def pooled(rows: list[dict], seed: int = EVAL_SEED, preset: str = "meanfield") -
     return out
 
 
+def _over_optimum(row: dict) -> tuple[float, float]:
+    """A learned-table row's simulated mean and 95% half-width as fractions of its optimum
+    (the same optimum as this step's rows of that point)."""
+    optimum = float(row["optimum"])
+    return float(row["sim_steady_mean"]) / optimum, float(row["sim_steady_ci95"]) / optimum
+
+
+def _learned(out: Path, preset: str) -> dict | None:
+    """``learned_<preset>.csv`` as :func:`experiments.learned.read` gives it; None where
+    the learned tables are not built."""
+    from .learned import read
+
+    return read(out, preset) if (out / f"learned_{preset}.csv").exists() else None
+
+
 def _figure(out: Path, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
@@ -208,12 +223,9 @@ def _figure(out: Path, rows: list[dict]) -> None:
             y = [table[(policy, r)][0] for r in points]
             err = [table[(policy, r)][1] for r in points]
             ax.errorbar(points, y, yerr=err, fmt="o-", color=f"C{i}", capsize=3, label=policy)
-        if (out / f"learned_{preset}.csv").exists():  # the target's reference
-            from .learned import read as read_table
-
-            learned = read_table(out, preset)
-            rule = [learned[(r, "adaptive")] for r in points]
-            ax.plot(points, [float(a["sim_steady_mean"]) / float(a["optimum"]) for a in rule],
+        learned = _learned(out, preset)
+        if learned is not None:  # the target's reference
+            ax.plot(points, [_over_optimum(learned[(r, "adaptive")])[0] for r in points],
                     "k--", lw=1, label="adaptive (learned tables)")
         ax.axhline(0.9, color="grey", ls=":", lw=1)
         ax.set_xscale("log")
@@ -290,17 +302,14 @@ def readme_section(out: Path) -> list[str]:
     lines += [line(p, [abm[(p, r)] for r in points]) for p in POLICIES
               if all((p, r) in abm for r in points)]
     lines += held_up(ABM, points)
-    if (out / f"learned_{ABM}.csv").exists():
-        from .learned import best_baseline, read as read_table
+    learned = _learned(out, ABM)
+    if learned is not None:
+        from .learned import best_baseline
 
-        learned = read_table(out, ABM)
-        for name, pick in (("adaptive (learned tables)", lambda r: learned[(r, "adaptive")]),
-                           ("best simulated baseline (learned tables)",
-                            lambda r: best_baseline(learned, r))):
-            picked = [pick(r) for r in points]
-            lines.append(line(name, [(float(row["sim_steady_mean"]) / float(row["optimum"]),
-                                      float(row["sim_steady_ci95"]) / float(row["optimum"]))
-                                     for row in picked]))
+        lines += [line("adaptive (learned tables)",
+                       [_over_optimum(learned[(r, "adaptive")]) for r in points]),
+                  line("best simulated baseline (learned tables)",
+                       [_over_optimum(best_baseline(learned, r)) for r in points])]
     return lines
 
 
@@ -311,10 +320,9 @@ def gossip_targets(out: Path) -> str:
     preset's rows and table are there; "" where ``meanfield``'s are missing. The adaptive
     rule's value at a point is the learned tables' (``learned_<preset>.csv``; the options
     change no dynamics, so its runs are those of the paper's config)."""
-    from .learned import read as read_table
-
     path = out / "observations.csv"
-    if not path.exists() or not (out / "learned_meanfield.csv").exists():
+    table = _learned(out, "meanfield")
+    if not path.exists() or table is None:
         return ""
     rows = read_csv(path)
 
@@ -323,11 +331,9 @@ def gossip_targets(out: Path) -> str:
         return {r: pool[(GENERALIST_GOSSIP, r)][0] for r in points} or None
 
     def adaptive(table: dict, points) -> dict:  # both ratios to one optimum
-        return {r: float(table[(r, "adaptive")]["sim_steady_mean"])
-                / float(table[(r, "adaptive")]["optimum"]) for r in points}
+        return {r: _over_optimum(table[(r, "adaptive")])[0] for r in points}
 
     names = {EVAL_SEED: "this step's runs", HELDUP_SEED: "the held-up runs"}
-    table = read_table(out, "meanfield")
     parts = []
     for seed, name in names.items():
         got = ratios(pooled(rows, seed))
@@ -343,9 +349,9 @@ def gossip_targets(out: Path) -> str:
             "than the paper's and share their memories (so not the paper's generalist, "
             "whose targets the scorecard checks), on `meanfield`: " + "; ".join(parts))
     abm = {seed: ratios(pooled(rows, seed, ABM)) for seed in names}
-    if None in abm.values() or not (out / f"learned_{ABM}.csv").exists():
+    table = _learned(out, ABM)
+    if None in abm.values() or table is None:
         return text + "."
-    table = read_table(out, ABM)
     parts = []
     for seed, got in abm.items():
         rule = adaptive(table, got)
