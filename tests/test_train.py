@@ -227,7 +227,7 @@ def test_the_gossip_generalist_clones_the_rule_the_observations_step_simulates(t
     assert gossip.set == [*wide.set, "memory_gossip=True"]
     assert gossip.train_set == wide.train_set == ["r_int_range=(0.01,100)"]
     assert (gossip.lr, gossip.entropy, gossip.imitate_epochs, gossip.critic_warmup,
-            gossip.advantage_norm) == (1e-4, 0.001, 60, 5, "swarm")
+            gossip.advantage_norm) == (1e-4, 0.001, 120, 5, "swarm")
     assert gossip.eval_r_int == list(R_INT["meanfield"])
     assert (gossip.select, gossip.select_by, gossip.select_runs) == ("best", "worst", 32)
     cloned = rule(ast.literal_eval(gossip.imitate))

@@ -104,22 +104,24 @@ GENERALIST_OBS = {
 # paper's), started from the hand rule that reads that estimate (issue #11): the actor is
 # first fit to baselines.RegimeSwitching as experiments.observations builds it (the
 # learned tables' feedback rules at r_int 1, 3 and 100, results/feedback_search.csv, and
-# the crossover sqrt(0.7 * 1)) by behaviour cloning, 60 passes (at the default 15 the
-# clone reaches 0.798 of the optimum at r_int 1, at 60 0.940; 128 runs of seed 1001), then
-# MAPPO moves it. Measured on seed 0 and not kept: from scratch 0.714 at r_int 1; from the
-# clone at train.mappo's lr 1e-3 and the entropy bonus 0.01, the crossover moved back and
-# forth between evaluations and the last actors fell to 0.53-0.70 at 0.5-0.7; at 3e-4
-# (linear schedule) and 0.001, 0.929 at worst; at 1e-4 and 0.001, 0.952. At 1e-4 the last
-# actors of seeds 1 and 2 still drifted, to 0.725 at r_int 1 and 0.812 at 0.7, so the
-# actor kept is the one with the highest worst point over the sweep's r_int, each scored
-# on 32 runs of one seed of its own (README "More observations").
+# the crossover sqrt(0.7 * 1)) by behaviour cloning, 120 passes, then MAPPO moves it. The
+# clone alone, at its worst point (r_int 1 or 0.7; 128 runs of seed 1001): 15 passes (the
+# default) 0.798 on seed 0; 60 passes 0.940 and 0.912 on seeds 0 and 1; 120 passes 0.955,
+# 0.955 and 0.927 on seeds 0-2. Measured on seed 0 and not kept: from scratch 0.714 at
+# r_int 1; from the 60-pass clone at train.mappo's lr 1e-3 and the entropy bonus 0.01, the
+# crossover moved back and forth between evaluations and the last actors fell to
+# 0.53-0.70 at 0.5-0.7; at 3e-4 (linear schedule) and 0.001, 0.929 at worst; at 1e-4 and
+# 0.001, 0.952. At 1e-4 the last actors of seeds 1 and 2 still drifted, to 0.725 at r_int 1
+# and 0.812 at 0.7, so the actor kept is the one with the highest worst point over the
+# sweep's r_int, each scored on 32 runs of one seed of its own (README "More
+# observations").
 GENERAL_GOSSIP = "general_gossip"
 IMITATED = {"pools": {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08),
                       100.0: (0.1, 0.04, 0.24)},
             "crossover": 0.7 ** 0.5}
 GENERALIST_GOSSIP = {
     "meanfield": [*GENERALIST_OBS["meanfield"], "--set", "memory_gossip=True",
-                  "--imitate", repr(IMITATED), "--imitate-epochs", "60", "--critic-warmup", "5",
+                  "--imitate", repr(IMITATED), "--imitate-epochs", "120", "--critic-warmup", "5",
                   "--advantage-norm", "swarm", "--lr", "1e-4", "--entropy", "0.001",
                   "--eval-r-int", *(f"{r:g}" for r in R_INT["meanfield"]), "--eval-every", "5",
                   "--select", "best", "--select-by", "worst", "--select-runs", "32"],
