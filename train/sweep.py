@@ -112,9 +112,9 @@ GENERALIST_OBS = {
 # crossover moved back and forth between evaluations and the last actors fell to
 # 0.53-0.70 at 0.5-0.7; at 3e-4 (linear schedule) and 0.001, 0.929 at worst; at 1e-4 and
 # 0.001, 0.952. At 1e-4 the last actors of seeds 1 and 2 still drifted, to 0.725 at r_int 1
-# and 0.812 at 0.7, so the actor kept is the one with the highest worst point over the
-# sweep's r_int, each scored on 32 runs of one seed of its own (README "More
-# observations").
+# and 0.812 at 0.7 (from the 120-pass clone seed 1 too, to 0.76 at r_int 1 by iteration
+# 25), so the actor kept is the one with the highest worst point over the sweep's r_int,
+# each scored on 32 runs of one seed of its own (README "More observations").
 GENERAL_GOSSIP = "general_gossip"
 IMITATED = {"pools": {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08),
                       100.0: (0.1, 0.04, 0.24)},
