@@ -3,7 +3,12 @@
 Below the crossover individual switching is the optimum, above it a pool of PLs. A rule that
 does not know r_int can estimate it: a robot meets the others at 2 r_int / N, so
 ``r_hat = rate_all_memory * N / 2``. :class:`RegimeSwitching` needs the two observation
-columns beyond the paper's (``observe_corrective=True`` and ``tau_memory``):
+columns beyond the paper's (``observe_corrective=True`` and ``tau_memory``), or, with
+``estimate="window"``, reads the paper's columns alone (``r_hat = rate_all * N / 2``, from
+the 200 s window) and drops the hedge below: the only count of PLs met there,
+``rate_effective``, also counts PL_dagger robots, most of the swarm under individual
+switching, so a hedge on it keeps nearly every lost DR waiting (0.29-0.52 of the optimum
+at ``meanfield`` r_int 0.3-1 with the crossover at 0.837, 32 runs a point, measured):
 
 - where ``r_hat`` is below ``crossover``, it switches individually, with a hedge: a lost DR
   switches, at ``switch_rate`` per second, only while it met no PL in its window
@@ -29,21 +34,23 @@ import torch
 
 from sacrifice_env import SwarmConfig
 
-from .base import LOST, MODE_PL, RATE_EFFECTIVE, Policy, check_obs, own_generator
+from .base import LOST, MODE_PL, RATE_ALL, RATE_EFFECTIVE, Policy, check_obs, own_generator
 from .feedback import FeedbackSwitching, check_rate
 
 NEEDS = ("rate_corrective", "rate_all_memory")
+ESTIMATES = ("memory", "window")  # where r_hat and the hedge come from
 
 
 class RegimeSwitching(Policy):
-    """``RegimeSwitching(pools, crossover, switch_rate=4.0)``: ``pools`` a non-empty
-    ``{r_int: FeedbackSwitching}``, ``crossover`` an r_int (1/s), ``switch_rate`` the
-    individual mode's rate (1/s)."""
+    """``RegimeSwitching(pools, crossover, switch_rate=4.0, estimate="memory")``: ``pools``
+    a non-empty ``{r_int: FeedbackSwitching}``, ``crossover`` an r_int (1/s), ``switch_rate``
+    the individual mode's rate (1/s), ``estimate`` one of ``ESTIMATES``: ``"memory"`` reads
+    ``NEEDS``, ``"window"`` the paper's columns only."""
 
     name = "regime"
 
     def __init__(self, pools: Mapping[float, FeedbackSwitching], crossover: float,
-                 switch_rate: float = 4.0) -> None:
+                 switch_rate: float = 4.0, estimate: str = "memory") -> None:
         if not isinstance(pools, Mapping) or not pools:
             raise ValueError(f"pools={pools!r}: must be a non-empty mapping of r_int to "
                              f"FeedbackSwitching")
@@ -54,17 +61,24 @@ class RegimeSwitching(Policy):
         self.pools = dict(sorted((float(r), rule) for r, rule in pools.items()))
         self.crossover = check_rate("crossover", crossover)
         self.switch_rate = check_rate("switch_rate", switch_rate)
+        if estimate not in ESTIMATES:
+            raise ValueError(f"estimate={estimate!r}: must be one of {ESTIMATES}")
+        self.estimate = estimate
         self._generator: torch.Generator | None = None
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
-        missing = [name for name in NEEDS if name not in cfg.obs_fields]
-        if missing:
-            raise ValueError(f"RegimeSwitching reads {list(NEEDS)}; this config has no "
-                             f"{missing}: give it observe_corrective=True and tau_memory")
+        if self.estimate == "memory":
+            missing = [name for name in NEEDS if name not in cfg.obs_fields]
+            if missing:
+                raise ValueError(f"RegimeSwitching reads {list(NEEDS)}; this config has no "
+                                 f"{missing}: give it observe_corrective=True and tau_memory, "
+                                 f"or read the paper's columns with estimate='window'")
+            self._corrective = cfg.obs_fields.index("rate_corrective")
+            self._memory = cfg.obs_fields.index("rate_all_memory")
+        else:
+            self._corrective, self._memory = None, RATE_ALL  # no hedge
         self._generator = own_generator(generator)
         self._half_n = cfg.N / 2.0
-        self._corrective = cfg.obs_fields.index("rate_corrective")
-        self._memory = cfg.obs_fields.index("rate_all_memory")
         rates = torch.tensor(list(self.pools), dtype=torch.float64)
         self._edges = (rates[1:] * rates[:-1]).sqrt().to(torch.float32)  # geometric midpoints
         rules = list(self.pools.values())
@@ -84,10 +98,10 @@ class RegimeSwitching(Policy):
         device = obs.device
         r_hat = obs[..., self._memory] * self._half_n
         pool = torch.bucketize(r_hat, self._edges.to(device))
-        corrective = obs[..., self._corrective]
         lost, pl = obs[..., LOST] > 0.5, obs[..., MODE_PL] > 0.5
         below = r_hat < self.crossover
-        individual = below & ((lost & (corrective == 0)) | pl)
+        hedged = lost if self._corrective is None else lost & (obs[..., self._corrective] == 0)
+        individual = below & (hedged | pl)
         effective = obs[..., RATE_EFFECTIVE]
         feedback = ((lost & (effective < self._dr.to(device)[pool]))
                     | (pl & (effective < self._pl.to(device)[pool])))
@@ -110,4 +124,4 @@ class RegimeSwitching(Policy):
 
     def __repr__(self) -> str:
         return (f"RegimeSwitching(pools={self.pools!r}, crossover={self.crossover!r}, "
-                f"switch_rate={self.switch_rate!r})")
+                f"switch_rate={self.switch_rate!r}, estimate={self.estimate!r})")

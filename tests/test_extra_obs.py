@@ -341,6 +341,50 @@ def test_regime_switching_acts_on_its_estimate_of_r_int_exactly():
     assert got == list(rows.values())
 
 
+def window_obs(rows, N: int = 30) -> torch.Tensor:
+    """(1, n, OBS_DIM) observations of the paper's ``meanfield`` columns, one robot per row:
+    (state, rate_effective, rate_all), state one of "dr", "lost", "pd", "pl"."""
+    obs = torch.zeros((1, len(rows), OBS_DIM))
+    for i, (state, effective, rate_all) in enumerate(rows):
+        obs[0, i, OBS_FIELDS.index("lost")] = float(state == "lost")
+        obs[0, i, OBS_FIELDS.index("mode_DR")] = float(state in ("lost", "dr"))
+        obs[0, i, OBS_FIELDS.index("mode_PL")] = float(state == "pl")
+        obs[0, i, OBS_FIELDS.index("mode_PL_dagger")] = float(state == "pd")
+        obs[0, i, OBS_FIELDS.index("rate_effective")] = effective
+        obs[0, i, OBS_FIELDS.index("rate_all")] = rate_all
+    return obs
+
+
+def test_regime_switching_on_the_window_reads_the_papers_columns_exactly():
+    from baselines import FeedbackSwitching, RegimeSwitching
+
+    pools = {1.0: FeedbackSwitching(1e9, 0.01, 0.02), 10.0: FeedbackSwitching(1e9, 0.1, 0.2)}
+    policy = RegimeSwitching(pools, crossover=0.8, switch_rate=1e9, estimate="window")
+    # the paper's config, no column beyond its own: r_hat = rate_all * N / 2
+    policy.reset(make_config("meanfield"), 1, torch.Generator().manual_seed(0))
+    rows = {
+        # r_hat 0.3, below the crossover: every lost DR and PL switches, met PLs or not
+        ("lost", 0.0, 0.02): True,
+        ("lost", 0.5, 0.02): True,
+        ("pl", 0.5, 0.02): True,
+        ("dr", 0.0, 0.02): False,
+        ("pd", 0.0, 0.02): False,
+        # r_hat 1.5: the r_int 1 pool's rule on the effective rate
+        ("lost", 0.009, 0.1): True,
+        ("lost", 0.011, 0.1): False,
+        ("pl", 0.019, 0.1): True,
+        ("pl", 0.021, 0.1): False,
+        ("lost", 0.011, 0.5): True,  # r_hat 7.5: nearer pool 10, threshold 0.1
+        ("dr", 0.0, 0.1): False,
+    }
+    assert policy.act(window_obs(list(rows)))[0].tolist() == list(rows.values())
+    # the same observations under the memory estimate would need columns this config lacks
+    with pytest.raises(ValueError, match="estimate='window'"):
+        RegimeSwitching(pools, crossover=0.8).reset(make_config("meanfield"), 1)
+    with pytest.raises(ValueError, match="estimate='memo': must be one of"):
+        RegimeSwitching(pools, crossover=0.8, estimate="memo")
+
+
 def test_regime_switching_refuses_a_config_without_its_columns_and_bad_arguments():
     from baselines import FeedbackSwitching, RegimeSwitching
 

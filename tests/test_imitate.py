@@ -17,6 +17,7 @@ from train.mappo import parse_args, train
 
 POOLS = {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08)}
 SPEC = {"pools": POOLS, "crossover": 0.8}
+WINDOW = {**SPEC, "estimate": "window"}  # the rule on the paper's columns alone
 WIDE = dict(observe_corrective=True, tau_memory=100.0)
 # a small meanfield run on the wider observations: 10 robots, 200 s episodes, r_int drawn
 # per swarm on both sides of the crossover, a decision every 2 s
@@ -65,21 +66,24 @@ def test_the_rates_need_reset_first():
         rule().rates(torch.zeros((1, 2, 11)))
 
 
-def test_the_cloned_actor_switches_as_the_rule_does_on_its_grid():
+@pytest.mark.parametrize("spec, fields", [(SPEC, WIDE), (WINDOW, {})],
+                         ids=["memory", "window"])
+def test_the_cloned_actor_switches_as_the_rule_does_on_its_grid(spec, fields):
     # the fit lowers the cross-entropy, and on the rule's episodes of another seed the
     # actor's switching probability a decision of 2 s tracks the rule's 1 - exp(-2 rate):
     # within 0.05 on average over the robots whose action counts, below 0.05 on average
-    # where the rule keeps, above 0.5 where it switches with probability above 0.5
+    # where the rule keeps, above 0.5 where it switches with probability above 0.5; the
+    # window's rule on the paper's columns alone
     from train.imitate import IMITATE_EPISODES, clone, rollout
     from train.imitate import rule as imitated
     from train.networks import build_modules
 
-    args = parse_args(SMALL + ["--imitate", repr(SPEC), "--imitate-epochs", "8"])
-    cfg = make_config("meanfield", N=10, T=200.0, r_int_range=(0.2, 3.0), **WIDE)
+    args = parse_args(SMALL + ["--imitate", repr(spec), "--imitate-epochs", "8"])
+    cfg = make_config("meanfield", N=10, T=200.0, r_int_range=(0.2, 3.0), **fields)
     actor, _ = build_modules(10, args, cfg.window, cfg.obs_fields)
-    history = clone(actor, SPEC, cfg, 8, 8, args.imitate_epochs, seed=0)
+    history = clone(actor, spec, cfg, 8, 8, args.imitate_epochs, seed=0)
     assert history[-1] < 0.5 * history[0], history
-    obs, want, counts = rollout(imitated(SPEC), cfg, 8, IMITATE_EPISODES, 8, seed=99)
+    obs, want, counts = rollout(imitated(spec), cfg, 8, IMITATE_EPISODES, 8, seed=99)
     with torch.no_grad():
         got = torch.softmax(actor.module[0].module(obs), -1)[..., 1]
     assert float((got - want).abs()[counts].mean()) < 0.05
@@ -121,6 +125,10 @@ def test_imitate_starts_a_run_from_the_rule(tmp_path, capsys):
      r"pools\[1.0\]=.*must be \(switch_rate, dr_below, pl_below\)"),
     (["--imitate", "{'pools': {1.0: (1.0, 0.1, 0.1)}, 'crossover': -1}"],
      "crossover=-1 out of range"),
+    (["--imitate", "{'pools': {1.0: (1.0, 0.1, 0.1)}, 'crossover': 1, 'estimate': 'memo'}"],
+     "estimate='memo': must be one of"),
+    (["--imitate", "{'pools': {1.0: (1.0, 0.1, 0.1)}, 'crossover': 1, 'window': True}"],
+     "must be the literal of a dict with the keys"),
     (["--critic-warmup", "-1"], "--critic-warmup must be >= 0"),
     (["--imitate-epochs", "0"], "--imitate-epochs must be >= 1"),
 ])
@@ -134,3 +142,5 @@ def test_imitate_needs_the_columns_the_rule_reads(capsys):
     with pytest.raises(SystemExit):
         train_main(["--set", "N=10", "--imitate", repr(SPEC)])
     assert "--imitate clones baselines.RegimeSwitching" in capsys.readouterr().err
+    # the window's rule reads the paper's columns, which every config has
+    assert parse_args(["--set", "N=10", "--imitate", repr(WINDOW)]).imitate == repr(WINDOW)

@@ -128,7 +128,8 @@ class Args:
     imitate: str = ""
     """start the actor from a hand-designed rule instead of from --switch-prior: the
     literal of a dict {"pools": {r_int: (switch_rate, dr_below, pl_below), ...},
-    "crossover": r} naming a baselines.RegimeSwitching, which the untrained actor is fit
+    "crossover": r} (and optionally "estimate": "window", the rule on the paper's
+    columns alone) naming a baselines.RegimeSwitching, which the untrained actor is fit
     to by behaviour cloning on the rule's own episodes of the training env before the
     first iteration (train/imitate.py). "" (default): no such start"""
     imitate_epochs: int = 15

@@ -2,7 +2,8 @@
 the rule's switching probabilities before MAPPO's first iteration.
 
 The rule is :class:`baselines.RegimeSwitching`, given as the literal of a dict,
-``{"pools": {r_int: (switch_rate, dr_below, pl_below), ...}, "crossover": r}``. The rule
+``{"pools": {r_int: (switch_rate, dr_below, pl_below), ...}, "crossover": r}``, with an
+optional ``"estimate": "window"`` for the rule that reads the paper's columns alone. The rule
 plays ``IMITATE_EPISODES`` whole episodes of every training swarm (the training config, its
 reset distributions included) on the run's decision grid, switching at each decision with
 the probability its rate gives over the decision's length, 1 - exp(-rate * decision
@@ -34,15 +35,18 @@ SEED_OFFSET = 5_000  # the rollouts' seed is the run's seed plus this
 
 def parse(text: str) -> dict:
     """``--imitate``'s dict, checked: ``pools`` a non-empty {r_int: (switch_rate,
-    dr_below, pl_below)}, ``crossover`` a rate (1/s)."""
+    dr_below, pl_below)}, ``crossover`` a rate (1/s), ``estimate`` (optional) one of
+    ``baselines.regime.ESTIMATES``."""
     try:
         spec = ast.literal_eval(text)
     except (ValueError, SyntaxError):
         spec = None
-    if not isinstance(spec, dict) or set(spec) != {"pools", "crossover"}:
+    if (not isinstance(spec, dict) or not {"pools", "crossover"} <= set(spec)
+            or not set(spec) <= {"pools", "crossover", "estimate"}):
         raise ValueError(f"--imitate {text!r}: must be the literal of a dict with the keys "
                          "'pools' ({r_int: (switch_rate, dr_below, pl_below)}) and "
-                         "'crossover' (1/s)")
+                         "'crossover' (1/s), and optionally 'estimate' ('memory' or "
+                         "'window')")
     rule(spec)  # the rule checks its own arguments
     return spec
 
@@ -61,7 +65,7 @@ def rule(spec: dict):
             raise ValueError(f"--imitate pools[{r_int!r}]={params!r}: must be "
                              "(switch_rate, dr_below, pl_below)")
         built[r_int] = FeedbackSwitching(*params)
-    return RegimeSwitching(built, spec["crossover"])
+    return RegimeSwitching(built, spec["crossover"], estimate=spec.get("estimate", "memory"))
 
 
 def rollout(policy, cfg: SwarmConfig, swarms: int, episodes: int, decision_steps: int,
