@@ -197,15 +197,18 @@ def test_the_sweep_builds_each_points_command_line_from_its_settings(tmp_path):
     general = point_argv("mappo", "meanfield", GENERAL, 0, tmp_path / "g")
     assert general[6:] == settings("mappo", "meanfield", GENERAL)  # no r_int of a point
     assert parse_args(general).mappo
-    # the generalist on the wider observations: the same flags and the two columns, in the
-    # config it trains and is evaluated on
+    # the generalist on the wider observations: the generalists' shared flags and the two
+    # columns, in the config it trains and is evaluated on
+    from train.args import Args
     from train.mappo import _configs
-    from train.sweep import GENERAL_OBS, run_name
+    from train.sweep import COMMON, GENERAL_OBS, GENERALIST_BASE, RECIPE, SHARED, run_name
 
+    base = [*RECIPE["meanfield"], *SHARED, *COMMON, *GENERALIST_BASE["meanfield"]]
+    assert general[6:6 + len(base)] == base
     wide = point_argv("mappo", "meanfield", GENERAL_OBS, 1, tmp_path / "o")
-    assert wide[6:] == [*general[6:], "--set", "observe_corrective=True",
+    assert wide[6:] == [*base, "--set", "observe_corrective=True",
                         "--set", "tau_memory=500.0", "--entropy", "0.01"]
-    assert parse_args(wide).entropy == 10 * parse_args(general).entropy
+    assert parse_args(wide).entropy == 10 * Args.entropy
     for cfg in _configs(parse_args(wide)):
         assert cfg.obs_fields[-2:] == ("rate_corrective", "rate_all_memory")
         assert cfg.tau_memory == 500.0
@@ -240,6 +243,32 @@ def test_the_gossip_generalist_clones_the_rule_the_observations_step_simulates(t
         assert cfg.memory_gossip and cfg.tau_memory == 500.0
     assert (run_name("mappo", "meanfield", GENERAL_GOSSIP, 2)
             == "mappo_meanfield_general_gossip_seed2")
+
+
+def test_the_papers_generalist_clones_the_window_rule_and_goes_on_as_the_gossip_one(
+        tmp_path):
+    """The paper's generalist reads the paper's columns alone, starts from a clone of
+    RegimeSwitching on them (the gossip generalist's pools, WINDOW_CROSSOVER) and goes on
+    from it with the gossip generalist's settings, for 30 iterations."""
+    from sacrifice_env import OBS_FIELDS
+    from train.imitate import rule
+    from train.mappo import _configs
+    from train.sweep import (GENERAL, GENERAL_GOSSIP, IMITATED, WINDOW_CROSSOVER,
+                             point_argv)
+
+    paper = parse_args(point_argv("mappo", "meanfield", GENERAL, 0, tmp_path / "p"))
+    gossip = parse_args(point_argv("mappo", "meanfield", GENERAL_GOSSIP, 0, tmp_path / "g"))
+    assert paper.set == ["r_int=1.0"] and paper.train_set == ["r_int_range=(0.01,100)"]
+    for cfg in _configs(paper):
+        assert cfg.obs_fields == OBS_FIELDS
+    cloned = rule(ast.literal_eval(paper.imitate))
+    assert cloned.estimate == "window" and cloned.crossover == WINDOW_CROSSOVER
+    assert {r: repr(p) for r, p in cloned.pools.items()} == {
+        r: repr(p) for r, p in rule(IMITATED).pools.items()}
+    same = ("lr", "entropy", "imitate_epochs", "critic_warmup", "advantage_norm", "eval_r_int",
+            "eval_every", "select", "select_by", "select_runs")
+    assert {k: getattr(paper, k) for k in same} == {k: getattr(gossip, k) for k in same}
+    assert (paper.total_iters, gossip.total_iters) == (30, 60)
 
 
 def test_learned_policy_checks_its_robot_count(trained):
@@ -704,12 +733,14 @@ def test_every_run_of_the_sweep_trains_on_one_recipe_in_units_of_tau_p(tmp_path)
         T = args.train_T or make_config(preset).T
         assert args.num_envs * round(T / args.decision_every) == 16_000, (algo, preset)
     general = parsed("mappo", "meanfield", sweep.GENERAL)
-    assert (general.minibatch, general.total_iters, general.select) == (1024, 60, "last")
+    assert (general.minibatch, general.total_iters, general.select) == (1024, 30, "best")
     # MAPPO chooses on 256 runs at the meanfield points only; everything else on its 16
     for algo, preset, r_int in runs:
         expected = 256 if (algo, preset) == ("mappo", "meanfield") else 0
         assert parsed(algo, preset, r_int).select_runs == expected, (algo, preset, r_int)
-    assert general.select_runs == 0 and parsed("mappo", "meanfield", sweep.GENERAL_OBS).select_runs == 0
+    # the cloned generalists on 32 runs at each point of the sweep, the other on its 16
+    assert general.select_runs == 32
+    assert parsed("mappo", "meanfield", sweep.GENERAL_OBS).select_runs == 0
 
 
 def test_ten_times_the_entropy_bonus_where_the_optimum_is_individual(

@@ -74,14 +74,13 @@ SHARED = ["--total-iters", "40", "--gamma", "0.995", "--lmbda", "0.99", "--switc
           "--minibatch", "1024", "--select", "best"]
 COMMON = ["--eval-every", "5", "--eval-runs", "16", "--tensorboard"]
 
-# One policy for every r_int (issue #11): meanfield MAPPO whose training swarms each draw
-# their r_int log-uniformly from the grid's whole span at every reset, so that, like the
-# paper's adaptive rule, it must read the regime from what it observes. Its periodic
-# evaluation is at r_int = 1; `sacrifice reproduce` evaluates it at every point of both
-# presets. Twice the iterations of a point, within the 30 minutes the issue allows, and
-# the last actor kept (the best at r_int = 1 alone need not be the best overall).
-GENERAL = "general"
-GENERALIST = {
+# The generalists' shared flags (issue #11): meanfield MAPPO whose training swarms each
+# draw their r_int log-uniformly from the grid's whole span at every reset, so that, like
+# the paper's adaptive rule, it must read the regime from what it observes; `sacrifice
+# reproduce` evaluates it at every point of both presets. Twice the iterations of a point,
+# evaluated at r_int = 1 and the last actor kept (the best at r_int = 1 alone need not be
+# the best overall); the generalists below override the last three.
+GENERALIST_BASE = {
     "meanfield": ["--train-set", "r_int_range=(0.01,100)", "--set", "r_int=1.0",
                   "--total-iters", "60", "--eval-every", "10", "--select", "last"],
 }
@@ -95,7 +94,7 @@ GENERALIST = {
 # (0.732), README "More observations". Their last entropies are alike under both bonuses.
 GENERAL_OBS = "general_obs"
 GENERALIST_OBS = {
-    "meanfield": [*GENERALIST["meanfield"], "--set", "observe_corrective=True",
+    "meanfield": [*GENERALIST_BASE["meanfield"], "--set", "observe_corrective=True",
                   "--set", "tau_memory=500.0", "--entropy", "0.01"],
 }
 
@@ -119,12 +118,37 @@ GENERAL_GOSSIP = "general_gossip"
 IMITATED = {"pools": {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08),
                       100.0: (0.1, 0.04, 0.24)},
             "crossover": 0.7 ** 0.5}
+# How the cloned generalists go on from their clone: MAPPO at a tenth of the learning rate,
+# evaluated at every point of the sweep every 5 iterations, the actor with the highest
+# worst point kept.
+FROM_CLONE = ["--imitate-epochs", "120", "--critic-warmup", "5", "--advantage-norm", "swarm",
+              "--lr", "1e-4", "--entropy", "0.001",
+              "--eval-r-int", *(f"{r:g}" for r in R_INT["meanfield"]), "--eval-every", "5",
+              "--select", "best", "--select-by", "worst", "--select-runs", "32"]
 GENERALIST_GOSSIP = {
     "meanfield": [*GENERALIST_OBS["meanfield"], "--set", "memory_gossip=True",
-                  "--imitate", repr(IMITATED), "--imitate-epochs", "120", "--critic-warmup", "5",
-                  "--advantage-norm", "swarm", "--lr", "1e-4", "--entropy", "0.001",
-                  "--eval-r-int", *(f"{r:g}" for r in R_INT["meanfield"]), "--eval-every", "5",
-                  "--select", "best", "--select-by", "worst", "--select-runs", "32"],
+                  "--imitate", repr(IMITATED), *FROM_CLONE],
+}
+
+# The paper's generalist (issue #11): the generalists' shared flags on the paper's
+# observation columns alone, its actor first fit, as the gossip generalist's is, to
+# baselines.RegimeSwitching, here on those columns (estimate="window": r_hat from the 200 s
+# window, every lost DR switching below the crossover, IMITATED's pools above it), then
+# moved by MAPPO as FROM_CLONE says, for 30 iterations (the gossip generalist kept
+# iterations 10, 10 and 35 of 60). The window's count is too noisy near the crossover, so
+# the rule's crossover sits above it, at WINDOW_CROSSOVER, where the sweep's r_int 1 swarm
+# switches individually (0.81 of the optimum at best) and its r_int 3 swarm keeps a pool;
+# among 0.837, 1.4, 1.7, 2 and 2.2 it has the highest second-worst point over the sweep's
+# r_int, the worst (r_int 1) being alike at 1.7 and 2 (64 runs of seed 1001 a point: 0.794
+# and 0.795, r_int 3 0.985 and 0.944; 0.837 gives 0.72 at r_int 1 and 2.2 0.87 at 3, 32
+# runs). Before (from scratch, the shared flags alone) it kept a pool of PLs at r_int 0.3
+# and 0.5, 0.77 and 0.71 of the optimum (results/README.md at 0caaf31).
+GENERAL = "general"
+WINDOW_CROSSOVER = 1.7
+IMITATED_WINDOW = {**IMITATED, "crossover": WINDOW_CROSSOVER, "estimate": "window"}
+GENERALIST = {
+    "meanfield": [*GENERALIST_BASE["meanfield"], "--imitate", repr(IMITATED_WINDOW),
+                  *FROM_CLONE, "--total-iters", "30"],
 }
 
 GENERALISTS = (GENERAL, GENERAL_OBS, GENERAL_GOSSIP)
