@@ -52,7 +52,8 @@ QUICK_SEARCH = dict(switch_rates=(1.0, 4.0), counts=(0.5, 2.0, 8.0), runs=1, top
 # config fields added after the suite's first references: left out of the fingerprint
 # while they hold their defaults, so that a new field leaves the references of the tasks
 # that do not use it valid (their configs behave as before it existed)
-LATER_FIELDS = ("r_L_factor", "tau_p_factor")
+LATER_FIELDS = ("r_L_factor", "tau_p_factor", "observe_corrective", "tau_memory",
+                "memory_gossip")
 
 
 def config_text(cfg) -> str:

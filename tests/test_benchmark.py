@@ -261,3 +261,11 @@ def test_the_verdict_says_where_the_generalist_beats_the_hand_rules():
     assert "between the adaptive rule and the best reference on 0;" in text
     assert "at or below the adaptive rule on 1 (`tiny.regimes`)" in text
     assert benchmark._verdict([], TINY) == []
+
+
+def test_the_committed_references_are_the_current_tasks_own():
+    # a config field added later, at its default in every task, must leave the references
+    # valid: otherwise every rebuild computes all of them again for the same scores
+    rows = read_csv(benchmark.REFERENCES)
+    stored = {r["task"]: r["fingerprint"] for r in rows}
+    assert stored == {t.name: benchmark.fingerprint(t) for t in TASKS.values()}
