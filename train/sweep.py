@@ -18,10 +18,11 @@ Each run takes one torch thread (``--threads`` to change it): two sweeps side by
 on its own points, use a 2-core machine best; a single run alone goes faster on both.
 The spatial preset ``cylinder10`` has no r_int grid: its runs are ``mappo_cylinder10_seed<s>``
 in ``results/policies/cylinder10/``; the generalists, trained over the whole r_int range,
-are ``mappo_meanfield_general_seed<s>`` (``mappo_meanfield_general_obs_seed<s>`` on the
-config with the observation columns beyond the paper's,
+are ``mappo_meanfield_general_seed<s>``, started from a clone of
+``baselines.RegimeSwitching`` on the paper's columns (``mappo_meanfield_general_obs_seed<s>``
+on the config with the observation columns beyond the paper's,
 ``mappo_meanfield_general_gossip_seed<s>`` with ``memory_gossip`` as well, started from a
-clone of ``baselines.RegimeSwitching``); the individual-reward runs of the sacrifice
+clone of that rule on its memory); the individual-reward runs of the sacrifice
 dilemma are ``<algo>_meanfield_rint<r>_individual_seed<s>``; runs on a task of
 the suite are ``mappo_task_<task>_seed<s>`` in ``results/policies/tasks/``. Evaluating the
 trained policies is part of ``sacrifice reproduce`` (``experiments.learned``,
