@@ -123,21 +123,25 @@ def switch_of(sim: Simulator, robots: Sequence[int], B: int = 1) -> torch.Tensor
     return s
 
 
-def regime_obs(rows, N: int = 30) -> torch.Tensor:
-    """(1, n, OBS_DIM + 2) observations of a ``meanfield`` config of N robots with both
-    options beyond the paper's columns, one robot per row: (state, rate_effective,
-    rate_corrective, rate_all_memory), state one of "dr", "lost", "pd", "pl"."""
-    fields = make_config("meanfield", N=N, observe_corrective=True, tau_memory=100.0).obs_fields
+def robot_obs(fields, columns, rows) -> torch.Tensor:
+    """(1, n, len(fields)) observations, one robot per row: (state, *values), state one of
+    "dr", "lost", "pd", "pl" and values those of the named ``columns``; the rest 0."""
     obs = torch.zeros((1, len(rows), len(fields)))
-    for i, (state, effective, corrective, memory) in enumerate(rows):
+    for i, (state, *values) in enumerate(rows):
         obs[0, i, fields.index("lost")] = float(state == "lost")
         obs[0, i, fields.index("mode_DR")] = float(state in ("lost", "dr"))
         obs[0, i, fields.index("mode_PL")] = float(state == "pl")
         obs[0, i, fields.index("mode_PL_dagger")] = float(state == "pd")
-        obs[0, i, fields.index("rate_effective")] = effective
-        obs[0, i, fields.index("rate_corrective")] = corrective
-        obs[0, i, fields.index("rate_all_memory")] = memory
+        for name, value in zip(columns, values, strict=True):
+            obs[0, i, fields.index(name)] = value
     return obs
+
+
+def regime_obs(rows, N: int = 30) -> torch.Tensor:
+    """Observations of a ``meanfield`` config of N robots with both options beyond the
+    paper's columns: rows of (state, rate_effective, rate_corrective, rate_all_memory)."""
+    fields = make_config("meanfield", N=N, observe_corrective=True, tau_memory=100.0).obs_fields
+    return robot_obs(fields, ("rate_effective", "rate_corrective", "rate_all_memory"), rows)
 
 
 # --- snapshots and comparisons --------------------------------------------------------------

@@ -13,7 +13,7 @@ import torch
 from pettingzoo.test import parallel_api_test
 from torchrl.envs.utils import check_env_specs
 
-from conftest import hand_draws, no_switch, regime_obs, set_robot, switch_of
+from conftest import hand_draws, no_switch, regime_obs, robot_obs, set_robot, switch_of
 from sacrifice_env import EXTRA_FIELDS, OBS_DIM, OBS_FIELDS, TYPE_FIELDS, Simulator, make_config
 from sacrifice_env.config import observation_fields
 from sacrifice_env.sacrifice_v0 import parallel_env
@@ -341,18 +341,9 @@ def test_regime_switching_acts_on_its_estimate_of_r_int_exactly():
     assert got == list(rows.values())
 
 
-def window_obs(rows, N: int = 30) -> torch.Tensor:
-    """(1, n, OBS_DIM) observations of the paper's ``meanfield`` columns, one robot per row:
-    (state, rate_effective, rate_all), state one of "dr", "lost", "pd", "pl"."""
-    obs = torch.zeros((1, len(rows), OBS_DIM))
-    for i, (state, effective, rate_all) in enumerate(rows):
-        obs[0, i, OBS_FIELDS.index("lost")] = float(state == "lost")
-        obs[0, i, OBS_FIELDS.index("mode_DR")] = float(state in ("lost", "dr"))
-        obs[0, i, OBS_FIELDS.index("mode_PL")] = float(state == "pl")
-        obs[0, i, OBS_FIELDS.index("mode_PL_dagger")] = float(state == "pd")
-        obs[0, i, OBS_FIELDS.index("rate_effective")] = effective
-        obs[0, i, OBS_FIELDS.index("rate_all")] = rate_all
-    return obs
+def window_obs(rows) -> torch.Tensor:
+    """Observations of the paper's columns: rows of (state, rate_effective, rate_all)."""
+    return robot_obs(OBS_FIELDS, ("rate_effective", "rate_all"), rows)
 
 
 def test_regime_switching_on_the_window_reads_the_papers_columns_exactly():
