@@ -19,8 +19,9 @@ rule) and the per-point MAPPO and IPPO policies twice from the paper's start: wi
 paper's T = 200 s, as the learned tables do, and with ``LONG_T`` = 2,000 s, whose steady
 window of 1,000 s holds about 74 cycles, so the phase moves the mean by well under 1%. The
 fixed configurations (0.06 and 0.15 in the tables, against about 0.25 for the others) and
-the generalist (0.86 and 0.65 of the best baseline there) are left out. The figure draws each policy's
-productive fraction over time and its steady productivity against the episode length.
+the generalist (0.86 and 0.65 of the best baseline there) are left out. The figure draws
+each policy's productive fraction over time and its steady productivity against the
+episode length.
 
 Each row also has the mean over the whole episode, the paper's measure (Fig. 5) and the
 one the training reward sums: from the all-DR start the first half of a 200 s episode

@@ -141,6 +141,7 @@ def test_bad_imitation_arguments_are_refused(extra, message, capsys):
 def test_imitate_needs_the_columns_the_rule_reads(capsys):
     with pytest.raises(SystemExit):
         train_main(["--set", "N=10", "--imitate", repr(SPEC)])
-    assert "--imitate clones baselines.RegimeSwitching" in capsys.readouterr().err
+    assert "--imitate: RegimeSwitching reads ['rate_corrective', 'rate_all_memory']" in (
+        capsys.readouterr().err)
     # the window's rule reads the paper's columns, which every config has
     assert parse_args(["--set", "N=10", "--imitate", repr(WINDOW)]).imitate == repr(WINDOW)

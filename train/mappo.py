@@ -161,11 +161,13 @@ def parse_args(argv=None, prog: str = "python -m train.mappo") -> Args:
         actor_columns(cfg.obs_fields, args.actor_drop)
     except ValueError as err:
         parser.error(f"--actor-drop: {err}")
-    if (args.imitate and parse_imitate(args.imitate).get("estimate", "memory") == "memory"
-            and not {"rate_corrective", "rate_all_memory"} <= set(cfg.obs_fields)):
-        parser.error("--imitate clones baselines.RegimeSwitching, which reads rate_corrective "
-                     "and rate_all_memory: give --set observe_corrective=True and --set "
-                     "tau_memory=S, or 'estimate': 'window' for the paper's columns")
+    if args.imitate:  # the rule says which columns it reads
+        from .imitate import rule as imitated
+
+        try:
+            imitated(parse_imitate(args.imitate)).reset(cfg, 1)
+        except ValueError as err:
+            parser.error(f"--imitate: {err}")
     if cfg.obs_fields != train_cfg.obs_fields:
         parser.error("--train-set: the training config's observations "
                      f"({len(train_cfg.obs_fields)} columns) must be the evaluated config's "

@@ -134,9 +134,9 @@ GENERALIST_GOSSIP = {
 # The paper's generalist (issue #11): the generalists' shared flags on the paper's
 # observation columns alone, its actor first fit, as the gossip generalist's is, to
 # baselines.RegimeSwitching, here on those columns (estimate="window": r_hat from the 200 s
-# window, every lost DR switching below the crossover, IMITATED's pools above it), then
-# moved by MAPPO as FROM_CLONE says, for 30 iterations (the gossip generalist kept
-# iterations 10, 10 and 35 of 60). The window's count is too noisy near the crossover, so
+# window, every robot switching individually below the crossover, IMITATED's pools above
+# it), then moved by MAPPO as FROM_CLONE says, for 30 iterations (the gossip generalist
+# kept iterations 10, 10 and 35 of 60). The window's count is too noisy near the crossover, so
 # the rule's crossover sits above it, at WINDOW_CROSSOVER, where the sweep's r_int 1 swarm
 # switches individually (0.81 of the optimum at best) and its r_int 3 swarm keeps a pool;
 # among 0.837, 1.4, 1.7, 2 and 2.2 it has the highest second-worst point over the sweep's
