@@ -485,6 +485,35 @@ def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
     assert policy.decision_steps == 8 and policy.args.obs_scale == "count"
 
 
+def test_a_policy_keeps_its_decision_grid_in_units_of_tau_p_on_another_config(tmp_path):
+    train(parse_args(["--preset", "meanfield", "--set", "T=20.0", "--set", "N=5",
+                      "--num-envs", "2", "--total-iters", "1", "--decision-every", "2",
+                      "--switch-prior", "0.3", "--out", str(tmp_path)]))
+    policy = LearnedPolicy(tmp_path / "policy.pt")
+    B, runs = 4000, 5 * 4000
+    obs = torch.zeros(B, 5, len(OBS_FIELDS))
+    with torch.no_grad():  # the actor's switching probability over its trained 2 s decision
+        p = float(torch.softmax(policy._net(obs[:1]), -1)[0, 0, 1])
+
+    def decisions(cfg, steps):
+        policy.reset(cfg, B, torch.Generator().manual_seed(0))
+        acted = [policy.act(obs) for _ in range(steps)]
+        return acted[0].float().mean().item(), [bool(a.any()) for a in acted[1:]]
+
+    def close(freq, q):  # four standard errors of a frequency over `runs` robots
+        return abs(freq - q) < 4 * (q * (1 - q) / runs) ** 0.5
+
+    # tau_p a tenth of the training's: 2 s of tau_p = 100 s is 0.2 s, 4 steps of 0.05 s, and
+    # the probability over 0.2 s is the one the trained 2 s stands for, 1 - (1 - p) ** 0.1
+    short = make_config("meanfield", N=5, T=20.0, tau_p=10.0, dt=0.05)
+    freq, between = decisions(short, 8)
+    assert policy.decision_steps == 4 and between == [False, False, False, True, False, False, False]
+    assert close(freq, 1 - (1 - p) ** 0.1) and not close(freq, p)
+    # back on the training's tau_p and dt: its own grid and probability
+    freq, between = decisions(make_config("meanfield", N=5, T=20.0), 8)
+    assert policy.decision_steps == 8 and not any(between) and close(freq, p)
+
+
 def test_learning_curves_and_time_to_95_percent_from_the_training_logs(tmp_path):
     from experiments import learned
     from sacrifice_env.outputs import csv_text

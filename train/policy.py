@@ -25,7 +25,10 @@ class ActorPolicy(Policy):
     decisions every ``decision_steps`` steps decides on the same grid (a
     :class:`baselines.grid.DecisionGrid`: the first step after ``reset`` and every
     ``decision_steps`` calls of ``act`` after it, as :class:`baselines.OnGrid`) and keeps its
-    mode in between."""
+    mode in between. ``recut`` (1 unless :class:`LearnedPolicy` sets it) is the length of a
+    decision over the one the actor was trained on: the actor's switching probability over
+    its trained decision is read as the rate it stands for and turned into the probability
+    over this grid's, 1 - (1 - p) ** recut."""
 
     reads_observation = True
 
@@ -36,6 +39,7 @@ class ActorPolicy(Policy):
         self.name = name
         self.greedy = greedy
         self._grid = DecisionGrid(decision_steps)
+        self._recut = 1.0
         self._net = actor.module[0].module  # the logits network inside the actor
         self._generator: torch.Generator | None = None
 
@@ -66,14 +70,25 @@ class ActorPolicy(Policy):
             return logits.argmax(-1).bool()
         if self._generator is None:
             raise RuntimeError("a sampling policy acts only after reset(cfg, B, generator)")
-        probs = torch.softmax(logits, -1)[..., 1]
+        if self._recut == 1.0:
+            probs = torch.softmax(logits, -1)[..., 1]
+        else:
+            probs = -torch.expm1(self._recut * torch.log_softmax(logits, -1)[..., 0])
         u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
         return u.to(obs.device) < probs
 
 
 class LearnedPolicy(ActorPolicy):
     """``LearnedPolicy("results/policies/mappo_meanfield_rint1_seed0.pt")``: a trained actor
-    from its ``policy.pt``; named ``mappo`` or ``ippo`` after its training."""
+    from its ``policy.pt``; named ``mappo`` or ``ippo`` after its training.
+
+    Its decision grid keeps its length in units of tau_p (the training recipe's tau_p / 50):
+    on a config of the training's tau_p and dt it is the training's grid, on another (the
+    meanfield generalist on paper_abm, whose tau_p is a tenth of meanfield's) it decides
+    every trained decision x tau_p / trained tau_p seconds, to the nearest whole step, with
+    its probabilities recut to that length (:class:`ActorPolicy`). On meanfield's 2 s grid a
+    paper_abm robot, lost after 3.5 s of work, would wait a second on average before it may
+    switch."""
 
     def __init__(self, path: str | Path, greedy: bool = False) -> None:
         path = Path(path)
@@ -99,3 +114,14 @@ class LearnedPolicy(ActorPolicy):
                                         f"of train.mappo ({first})") from None
         super().__init__(actor, N, "mappo" if self.args.mappo else "ippo", greedy,
                          decision_steps(self.args, dt), obs_fields)
+        self._trained = (self.decision_steps, dt, float(self.config["tau_p"]))
+
+    def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
+        steps, dt, tau_p = self._trained
+        if (cfg.dt, cfg.tau_p) == (dt, tau_p):
+            every, self._recut = steps, 1.0
+        else:
+            every = max(1, round(steps * dt * cfg.tau_p / tau_p / cfg.dt))
+            self._recut = every * cfg.dt / (steps * dt)
+        self._grid = DecisionGrid(every)
+        super().reset(cfg, B, generator)
