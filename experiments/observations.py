@@ -294,7 +294,9 @@ def readme_section(out: Path) -> list[str]:
         f"simulated baseline (`learned_{ABM}.csv`, the same seed and runs). None of them was "
         f"made for `{ABM}`: their r_int, thresholds, rates and memory are `meanfield`'s, in "
         f"seconds, while `{ABM}`'s tau_p is {tau_p[ABM]:g} s against {tau_p['meanfield']:g} "
-        "s, so its crossover between individual switching and a pool lies at a higher r_int.",
+        "s, so its crossover between individual switching and a pool lies at a higher r_int. "
+        f"The rules decide every step; the learned policies every {tau_p[ABM] / 50:g} s, "
+        "tau_p / 50 as in training (`train.policy.LearnedPolicy`).",
         "",
         "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
         "|---|" + "---|" * (len(points) + 1),
