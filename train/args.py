@@ -101,7 +101,8 @@ class Args:
     decision_every: float = 0.0
     """seconds between the robots' decisions (0: every step): the env steps that many
     seconds per action, a switch acting at once and the modes kept in between, and the
-    trained policy acts on the same grid when evaluated"""
+    trained policy acts on the same grid when evaluated (on a config of another tau_p, on
+    one of the same length in units of tau_p: train.policy.LearnedPolicy)"""
     eval_every: int = 0
     """evaluate the policy with the shared harness every this many iterations (0: never)"""
     eval_runs: int = 64
