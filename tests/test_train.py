@@ -488,14 +488,16 @@ def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
 def test_a_policy_keeps_its_decision_grid_in_units_of_tau_p_on_another_config(tmp_path):
     train(parse_args(["--preset", "meanfield", "--set", "T=20.0", "--set", "N=5",
                       "--num-envs", "2", "--total-iters", "1", "--decision-every", "2",
-                      "--switch-prior", "0.3", "--out", str(tmp_path)]))
+                      "--switch-prior", "0.9", "--out", str(tmp_path)]))
     policy = LearnedPolicy(tmp_path / "policy.pt")
     B, runs = 4000, 5 * 4000
     obs = torch.zeros(B, 5, len(OBS_FIELDS))
     with torch.no_grad():  # the actor's switching probability over its trained 2 s decision
         p = float(torch.softmax(policy._net(obs[:1]), -1)[0, 0, 1])
+    assert 0.5 < p < 0.98  # far from a linear recut (p * 0.1) and from 1
 
-    def decisions(cfg, steps):
+    def decisions(cfg, steps, greedy=False):
+        policy.greedy = greedy
         policy.reset(cfg, B, torch.Generator().manual_seed(0))
         acted = [policy.act(obs) for _ in range(steps)]
         return acted[0].float().mean().item(), [bool(a.any()) for a in acted[1:]]
@@ -509,9 +511,15 @@ def test_a_policy_keeps_its_decision_grid_in_units_of_tau_p_on_another_config(tm
     freq, between = decisions(short, 8)
     assert policy.decision_steps == 4 and between == [False, False, False, True, False, False, False]
     assert close(freq, 1 - (1 - p) ** 0.1) and not close(freq, p)
+    assert decisions(short, 1, greedy=True)[0] == float(1 - (1 - p) ** 0.1 > 0.5)
+    # twice the training's tau_p: decisions of 4 s, 16 steps, 1 - (1 - p) ** 2
+    freq, between = decisions(make_config("meanfield", N=5, T=20.0, tau_p=200.0), 17)
+    assert policy.decision_steps == 16 and between == [False] * 15 + [True]
+    assert close(freq, 1 - (1 - p) ** 2)
     # back on the training's tau_p and dt: its own grid and probability
     freq, between = decisions(make_config("meanfield", N=5, T=20.0), 8)
     assert policy.decision_steps == 8 and not any(between) and close(freq, p)
+    assert decisions(make_config("meanfield", N=5, T=20.0), 1, greedy=True)[0] == 1.0
 
 
 def test_learning_curves_and_time_to_95_percent_from_the_training_logs(tmp_path):

@@ -25,10 +25,11 @@ class ActorPolicy(Policy):
     decisions every ``decision_steps`` steps decides on the same grid (a
     :class:`baselines.grid.DecisionGrid`: the first step after ``reset`` and every
     ``decision_steps`` calls of ``act`` after it, as :class:`baselines.OnGrid`) and keeps its
-    mode in between. ``recut`` (1 unless :class:`LearnedPolicy` sets it) is the length of a
-    decision over the one the actor was trained on: the actor's switching probability over
-    its trained decision is read as the rate it stands for and turned into the probability
-    over this grid's, 1 - (1 - p) ** recut."""
+    mode in between. Where :class:`LearnedPolicy` moves the grid to a config of another
+    tau_p, its decisions are ``_recut`` times as long as the trained ones (1 otherwise): the
+    actor's switching probability p over its trained decision is read as the rate it stands
+    for, 1 - (1 - p) ** _recut over the new one, and ``greedy`` switches where that is above
+    one half."""
 
     reads_observation = True
 
@@ -66,14 +67,17 @@ class ActorPolicy(Policy):
         if next(self._net.parameters()).device != obs.device:
             self._net.to(obs.device)
         logits = self._net(obs)
-        if self.greedy:
-            return logits.argmax(-1).bool()
+        if self._recut == 1.0:
+            if self.greedy:
+                return logits.argmax(-1).bool()
+            probs = torch.softmax(logits, -1)[..., 1]
+        else:  # log(1 - p) = -softplus(l1 - l0), exact where p is tiny as well
+            gap = logits[..., 1] - logits[..., 0]
+            probs = -torch.expm1(-self._recut * torch.nn.functional.softplus(gap))
+            if self.greedy:
+                return probs > 0.5
         if self._generator is None:
             raise RuntimeError("a sampling policy acts only after reset(cfg, B, generator)")
-        if self._recut == 1.0:
-            probs = torch.softmax(logits, -1)[..., 1]
-        else:
-            probs = -torch.expm1(self._recut * torch.log_softmax(logits, -1)[..., 0])
         u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
         return u.to(obs.device) < probs
 
@@ -82,13 +86,14 @@ class LearnedPolicy(ActorPolicy):
     """``LearnedPolicy("results/policies/mappo_meanfield_rint1_seed0.pt")``: a trained actor
     from its ``policy.pt``; named ``mappo`` or ``ippo`` after its training.
 
-    Its decision grid keeps its length in units of tau_p (the training recipe's tau_p / 50):
-    on a config of the training's tau_p and dt it is the training's grid, on another (the
-    meanfield generalist on paper_abm, whose tau_p is a tenth of meanfield's) it decides
-    every trained decision x tau_p / trained tau_p seconds, to the nearest whole step, with
-    its probabilities recut to that length (:class:`ActorPolicy`). On meanfield's 2 s grid a
-    paper_abm robot, lost after 3.5 s of work, would wait a second on average before it may
-    switch."""
+    Its decision grid keeps its length in units of tau_p (``--decision-every`` over the
+    training's tau_p; the recipe's is tau_p / 50): on a config of the training's tau_p and
+    dt it is the training's grid, on another (the meanfield generalist on paper_abm, whose
+    tau_p is a tenth of meanfield's) it decides every trained decision x tau_p / trained
+    tau_p seconds, to the nearest whole step, with its probabilities recut to that length
+    (:class:`ActorPolicy`). Keeping the trained number of steps instead would give the
+    trained probabilities to decisions of another length: on paper_abm's dt of 0.02 s,
+    meanfield's 8 steps of 0.25 s are 0.16 s, 12.5 times the trained switching rates."""
 
     def __init__(self, path: str | Path, greedy: bool = False) -> None:
         path = Path(path)
@@ -117,6 +122,7 @@ class LearnedPolicy(ActorPolicy):
         self._trained = (self.decision_steps, dt, float(self.config["tau_p"]))
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
+        super().reset(cfg, B, generator)  # checks the config first
         steps, dt, tau_p = self._trained
         if (cfg.dt, cfg.tau_p) == (dt, tau_p):
             every, self._recut = steps, 1.0
@@ -124,4 +130,3 @@ class LearnedPolicy(ActorPolicy):
             every = max(1, round(steps * dt * cfg.tau_p / tau_p / cfg.dt))
             self._recut = every * cfg.dt / (steps * dt)
         self._grid = DecisionGrid(every)
-        super().reset(cfg, B, generator)
