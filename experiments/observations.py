@@ -48,7 +48,8 @@ from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, save_figure, write_atomic
 
 from .heldup import HELDUP_SEED
-from .learned import EVAL_RUNS, EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters
+from .learned import (EVAL_RUNS, EVAL_SEED, GENERALIST, GENERALIST_GLOB, feedback_parameters,
+                      recipe_decision_steps)
 
 FIELDS = {"observe_corrective": True, "tau_memory": 500.0}  # train.sweep's GENERALIST_OBS
 POOLS = (1.0, 3.0, 100.0)  # the sweep's points whose optimum is a pool of PLs
@@ -286,6 +287,7 @@ def readme_section(out: Path) -> list[str]:
     points = sorted({r for _, r in abm})
     runs = next(r["runs"] for r in rows if r["preset"] == ABM)
     tau_p = {preset: make_config(preset).tau_p for preset in ("meanfield", ABM)}
+    grid = recipe_decision_steps(ABM, make_config(ABM).dt) * make_config(ABM).dt
     lines += [
         "",
         f"The same rules and policies at the `{ABM}` points (the options on top of it), "
@@ -295,8 +297,8 @@ def readme_section(out: Path) -> list[str]:
         f"made for `{ABM}`: their r_int, thresholds, rates and memory are `meanfield`'s, in "
         f"seconds, while `{ABM}`'s tau_p is {tau_p[ABM]:g} s against {tau_p['meanfield']:g} "
         "s, so its crossover between individual switching and a pool lies at a higher r_int. "
-        f"The rules decide every step; the learned policies every {tau_p[ABM] / 50:g} s, "
-        "tau_p / 50 as in training (`train.policy.LearnedPolicy`).",
+        f"The rules decide every step; the learned policies every {grid:g} s, the "
+        "recipe's tau_p / 50 there (`train.policy.LearnedPolicy`).",
         "",
         "| policy | " + " | ".join(f"{r:g}" for r in points) + " | worst |",
         "|---|" + "---|" * (len(points) + 1),

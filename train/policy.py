@@ -123,10 +123,8 @@ class LearnedPolicy(ActorPolicy):
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
         super().reset(cfg, B, generator)  # checks the config first
+        # on the training's tau_p and dt this is its own grid and a recut of exactly 1
         steps, dt, tau_p = self._trained
-        if (cfg.dt, cfg.tau_p) == (dt, tau_p):
-            every, self._recut = steps, 1.0
-        else:
-            every = max(1, round(steps * dt * cfg.tau_p / tau_p / cfg.dt))
-            self._recut = every * cfg.dt / (steps * dt)
+        every = max(1, round(steps * dt * cfg.tau_p / tau_p / cfg.dt))
+        self._recut = every * cfg.dt / (steps * dt)
         self._grid = DecisionGrid(every)
