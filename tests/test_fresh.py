@@ -68,3 +68,22 @@ def test_a_policy_committed_after_a_result_that_reads_it_makes_that_result_stale
     assert stale(tmp_path) == [("pool.csv", [abm])]
     # an earlier revision is judged on its own history
     assert stale(tmp_path, rev="HEAD~1") == []
+
+
+@needs_git
+def test_a_change_to_how_a_policy_acts_makes_every_result_that_reads_one_stale(tmp_path):
+    git(tmp_path, "init", "-q")
+    general = "results/policies/mappo_meanfield_general_seed0.pt"
+    commit_files(tmp_path, {general: "a", "train/policy.py": "a", "train/mappo.py": "a",
+                            "results/mix.csv": "1", "results/pool.csv": "1",
+                            "results/fig4_analytic.csv": "1"}, "policies, code and results")
+    assert stale(tmp_path) == []
+    # the training code changes policies only through new policy files
+    commit_files(tmp_path, {"train/mappo.py": "b"}, "training changed")
+    assert stale(tmp_path) == []
+    # the grid a policy decides on moved: both results that read a policy are stale, the
+    # analytic figure, which reads none, is not
+    commit_files(tmp_path, {"train/policy.py": "b"}, "decision grid moved")
+    assert stale(tmp_path) == [("pool.csv", ["train/policy.py"]), ("mix.csv", ["train/policy.py"])]
+    commit_files(tmp_path, {"results/mix.csv": "2", "results/pool.csv": "2"}, "rebuilt")
+    assert stale(tmp_path) == []
