@@ -164,8 +164,10 @@ GENERALISTS = (GENERAL, GENERAL_OBS, GENERAL_GOSSIP)
 # of the optimum pooled, and the floor of its four points rises from 0.960 to 0.969 (the
 # same runs). On paper_abm IPPO's three seeds pool 0.922 of the mean-field optimum at r_int
 # 1 against 0.930 with 0.001, and 0.921 at 3 against 0.830, where the shared bonus left seed
-# 1 in a pool (0.634; the learned tables, seed 7); MAPPO keeps 0.001 there (seeds 0 and 1
-# play individual switching with it; the bonus was not tried). Where the optimum is a pool
+# 1 in a pool (0.634; the learned tables, seed 7); MAPPO keeps 0.001 there: with the bonus
+# all six of its runs at r_int 1 and 3 ended in the swarm's lockstep individual switching,
+# 0.2421-0.2428 on the tables' runs, where the committed seed 2 keeps an early actor at
+# 0.2452 and 0.2547 (README, the MAPPO bullet). Where the optimum is a pool
 # the bonus stays at 0.001: there ten times the bonus took an IPPO seed at meanfield r_int
 # 1 from its pool to individual switching (0.98 -> 0.78 of the optimum); README, the IPPO
 # and MAPPO bullets of the recipe.
