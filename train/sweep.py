@@ -336,7 +336,8 @@ def _keep(policies: Path, files: dict) -> Path:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m train.sweep", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m train.sweep",
+                                     description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", choices=sorted(R_INT) + sorted(SPATIAL), action="append",
                         help="presets to train (repeatable; default all)")
     parser.add_argument("--algo", choices=ALGOS, action="append",
