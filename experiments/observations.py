@@ -287,7 +287,8 @@ def readme_section(out: Path) -> list[str]:
     points = sorted({r for _, r in abm})
     runs = next(r["runs"] for r in rows if r["preset"] == ABM)
     tau_p = {preset: make_config(preset).tau_p for preset in ("meanfield", ABM)}
-    grid = recipe_decision_steps(ABM, make_config(ABM).dt) * make_config(ABM).dt
+    dt = make_config(ABM).dt
+    grid = recipe_decision_steps(ABM, dt) * dt
     lines += [
         "",
         f"The same rules and policies at the `{ABM}` points (the options on top of it), "
