@@ -475,6 +475,47 @@ def test_a_policy_trained_with_a_decision_interval_acts_only_on_its_grid():
     assert bool(policy.act(obs).any())
 
 
+def test_a_policy_deciding_at_events_acts_off_its_grid_only_for_robots_with_one():
+    from train.mappo import Args, build_modules
+    from train.policy import ActorPolicy
+
+    cfg = make_config("meanfield", N=5)
+    lost, pl = OBS_FIELDS.index("lost"), OBS_FIELDS.index("mode_PL")
+    steps = [torch.zeros(8, 5, len(OBS_FIELDS)) for _ in range(5)]
+    steps[0][:, 3, lost] = 1.0  # robot 3 is lost from the start: never an event
+    for obs in steps[1:]:
+        obs[:, 3, lost] = 1.0
+        obs[:, 0, lost] = 1.0  # robot 0 is first seen lost at step 1
+    for obs in steps[2:]:
+        obs[:, 2, pl] = 1.0  # robot 2's PL-dagger ends at step 2
+    actor, _ = build_modules(5, Args(switch_prior=0.999))  # every decision switches, greedily
+    with pytest.raises(ValueError, match="events='yes' out of range"):
+        ActorPolicy(actor, 5, events="yes")
+    for events in (False, True):
+        policy = ActorPolicy(actor, 5, greedy=True, decision_steps=4, events=events)
+        for _ in range(2):  # a reset forgets the last episode's observations
+            policy.reset(cfg, 8)
+            acted = [policy.act(obs) for obs in steps]
+            switched = [sorted({int(i) for i in a.nonzero()[:, 1]}) for a in acted]
+            assert all(bool(a.all(0).eq(a.any(0)).all()) for a in acted)  # alike in every swarm
+            assert switched == ([[0, 1, 2, 3, 4], [0], [2], [], [0, 1, 2, 3, 4]] if events
+                                else [[0, 1, 2, 3, 4], [], [], [], [0, 1, 2, 3, 4]])
+    # sampled, an event's decision has the probability of a grid decision
+    actor, _ = build_modules(5, Args(switch_prior=0.6))
+    policy = ActorPolicy(actor, 5, decision_steps=4, events=True)
+    B = 4000
+    policy.reset(cfg, B, torch.Generator().manual_seed(0))
+    obs = torch.zeros(B, 5, len(OBS_FIELDS))
+    with torch.no_grad():
+        p = float(torch.softmax(policy._net(obs[:1]), -1)[0, 0, 1])
+    policy.act(obs)
+    obs = obs.clone()
+    obs[:, 0, lost] = 1.0
+    acted = policy.act(obs)
+    assert not acted[:, 1:].any()
+    assert abs(acted[:, 0].double().mean() - p) < 5 * (p * (1 - p) / B) ** 0.5
+
+
 def test_decision_interval_training_runs_and_evaluates_on_its_grid(tmp_path):
     rows = train(parse_args(["--preset", "meanfield", "--set", "T=20.0", "--set", "N=5",
                              "--num-envs", "2", "--total-iters", "1", "--decision-every", "2",

@@ -29,16 +29,30 @@ class ActorPolicy(Policy):
     tau_p, its decisions are ``_recut`` times as long as the trained ones (1 otherwise): the
     actor's switching probability p over its trained decision is read as the rate it stands
     for, 1 - (1 - p) ** _recut over the new one, and ``greedy`` switches where that is above
-    one half."""
+    one half.
+
+    ``events=True`` (beyond the training; an evaluation option) lets a robot decide off the
+    grid as well, at the step it is first seen lost and at the step its PL-dagger has
+    ended (``mode_PL`` turned on), with the probability of a grid decision; everyone else
+    keeps its mode there. It samples every robot at every step, so its draws are not the
+    grid's."""
 
     reads_observation = True
 
     def __init__(self, actor, N: int, name: str = "learned", greedy: bool = False,
-                 decision_steps: int = 1, obs_fields: tuple[str, ...] = OBS_FIELDS) -> None:
+                 decision_steps: int = 1, obs_fields: tuple[str, ...] = OBS_FIELDS,
+                 events: bool = False) -> None:
+        for field, value in (("greedy", greedy), ("events", events)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{field}={value!r} out of range: must be True or False")
         self.N = N
         self.obs_fields = tuple(obs_fields)
         self.name = name
         self.greedy = greedy
+        self.events = events
+        # the columns whose turning on is a robot's event: it is lost, its PL-dagger has ended
+        self._event_columns = [self.obs_fields.index("lost"), self.obs_fields.index("mode_PL")]
+        self._before: torch.Tensor | None = None
         self._grid = DecisionGrid(decision_steps)
         self._recut = 1.0
         self._net = actor.module[0].module  # the logits network inside the actor
@@ -54,6 +68,7 @@ class ActorPolicy(Policy):
                              f"the config has {list(cfg.obs_fields)}")
         self._generator = generator
         self._grid.restart()
+        self._before = None
 
     @property
     def decision_steps(self) -> int:
@@ -62,20 +77,27 @@ class ActorPolicy(Policy):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        if not self._grid.decides():
-            return self._grid.keep(obs)
+        on_grid = self._grid.decides()
+        if not self.events:
+            return self._decide(obs) if on_grid else self._grid.keep(obs)
+        now = obs[..., self._event_columns] > 0.5
+        event = (now & ~self._before).any(-1) if self._before is not None else now.any(-1)
+        self._before = now
+        actions = self._decide(obs)
+        return actions if on_grid else actions & event
+
+    def _decide(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every robot's decision at this step: sampled, or greedy."""
         if next(self._net.parameters()).device != obs.device:
             self._net.to(obs.device)
         logits = self._net(obs)
-        if self._recut == 1.0:
-            if self.greedy:
-                return logits.argmax(-1).bool()
+        if self._recut == 1.0:  # the training's own probabilities, as it sampled them
             probs = torch.softmax(logits, -1)[..., 1]
         else:  # log(1 - p) = -softplus(l1 - l0), exact where p is tiny as well
             gap = logits[..., 1] - logits[..., 0]
             probs = -torch.expm1(-self._recut * torch.nn.functional.softplus(gap))
-            if self.greedy:
-                return probs > 0.5
+        if self.greedy:
+            return probs > 0.5
         if self._generator is None:
             raise RuntimeError("a sampling policy acts only after reset(cfg, B, generator)")
         u = torch.rand(probs.shape, generator=self._generator, device=self._generator.device)
@@ -95,7 +117,7 @@ class LearnedPolicy(ActorPolicy):
     trained probabilities to decisions of another length: on paper_abm's dt of 0.02 s,
     meanfield's 8 steps of 0.25 s are 0.16 s, 12.5 times the trained switching rates."""
 
-    def __init__(self, path: str | Path, greedy: bool = False) -> None:
+    def __init__(self, path: str | Path, greedy: bool = False, events: bool = False) -> None:
         path = Path(path)
         # no code runs from the file: tensors, dicts, numbers and strings only
         saved = files.load(path, "policy")
@@ -118,7 +140,7 @@ class LearnedPolicy(ActorPolicy):
             raise files.FileFormatError(f"policy file {str(path)!r} does not hold an actor "
                                         f"of train.mappo ({first})") from None
         super().__init__(actor, N, "mappo" if self.args.mappo else "ippo", greedy,
-                         decision_steps(self.args, dt), obs_fields)
+                         decision_steps(self.args, dt), obs_fields, events)
         self._trained = (self.decision_steps, dt, float(self.config["tau_p"]))
 
     def reset(self, cfg: SwarmConfig, B: int, generator: torch.Generator | None = None) -> None:
