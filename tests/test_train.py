@@ -493,7 +493,7 @@ def test_a_policy_deciding_at_events_acts_off_its_grid_only_for_robots_with_one(
         ActorPolicy(actor, 5, events="yes")
     for events in (False, True):
         policy = ActorPolicy(actor, 5, greedy=True, decision_steps=4, events=events)
-        for _ in range(2):  # a reset forgets the last episode's observations
+        for _ in range(2):  # the same again after a reset, which restarts the grid
             policy.reset(cfg, 8)
             acted = [policy.act(obs) for obs in steps]
             switched = [sorted({int(i) for i in a.nonzero()[:, 1]}) for a in acted]
