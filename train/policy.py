@@ -81,10 +81,11 @@ class ActorPolicy(Policy):
         if not self.events:
             return self._decide(obs) if on_grid else self._grid.keep(obs)
         now = obs[..., self._event_columns] > 0.5
-        event = (now & ~self._before).any(-1) if self._before is not None else now.any(-1)
-        self._before = now
+        before, self._before = self._before, now
         actions = self._decide(obs)
-        return actions if on_grid else actions & event
+        if on_grid:  # as is the first step after reset, so ``before`` exists off the grid
+            return actions
+        return actions & (now & ~before).any(-1)
 
     def _decide(self, obs: torch.Tensor) -> torch.Tensor:
         """Every robot's decision at this step: sampled, or greedy."""
