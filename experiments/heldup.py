@@ -28,7 +28,8 @@ from sacrifice_env.config import make_config
 from sacrifice_env.evaluate import Summary, evaluate
 from sacrifice_env.outputs import commit, csv_text, read_csv, write_atomic
 
-from .learned import EVAL_RUNS, EVAL_SEED, PRESETS, policy_groups, runs_text
+from .learned import (EVAL_RUNS, EVAL_SEED, PRESETS, event_groups, learned_policy,
+                      policy_groups, runs_text)
 from .learned import read as read_table
 
 HELDUP_SEED = 101  # not a training (0-2), periodic-evaluation (10,000+), search (1000-1001),
@@ -49,15 +50,14 @@ def point(preset: str, r_int: float, policies: Path, runs: int | None = None,
     overrides the preset's config (tests)."""
     import torch
 
-    from train.policy import LearnedPolicy
-
     torch.set_num_threads(1)
     runs = EVAL_RUNS[preset] if runs is None else runs
     cfg = make_config(preset, r_int=r_int, **(fields or {}))
     optimum = float(analytic.analytic_optimum(cfg.N, cfg.r_L, r_int, cfg.tau_p).productivity)
     rows = []
-    for name, files in policy_groups(preset, r_int, policies):
-        per_seed = [evaluate(LearnedPolicy(f), cfg, runs, seed=seed).steady
+    groups = policy_groups(preset, r_int, policies) + event_groups(preset, r_int, policies)
+    for name, files in groups:
+        per_seed = [evaluate(learned_policy(name, f), cfg, runs, seed=seed).steady
                     for f in files]
         pooled = Summary.of(np.concatenate(per_seed))
         rows.append({"preset": preset, "r_int": r_int, "policy": name, "optimum": optimum,

@@ -7,6 +7,8 @@ switching on the learned policies' decision grid, their reference where it is th
 optimum; the one-rule feedback, searched for all of a preset's points at once), and every
 trained MAPPO and IPPO policy simulated, each over ``EVAL_RUNS[preset]``
 runs of the full-length episode (steady state: the last half). Learned policies act by sampling, as in training.
+On ``meanfield`` the per-point MAPPO actors are simulated a second time deciding at their
+robots' own events too (row ``mappo_events``, :data:`EVENTS`), beside their grid.
 The runs of all training seeds of one (algorithm, r_int) are pooled for the mean and its
 95% interval; the per-seed means are kept as well, so the spread between seeds shows.
 
@@ -70,6 +72,12 @@ GENERALIST = "generalist"
 GENERALIST_GLOB = "mappo_meanfield_general_seed*.pt"
 INDIVIDUAL_TAG = "_individual_seed"  # the sacrifice dilemma's runs (train.sweep.run_name)
 LEARNED = (*ALGOS, GENERALIST)
+# per-point MAPPO on meanfield deciding at its robots' own events too (train.policy's
+# LearnedPolicy(events=True): also the step a robot is first seen lost and the step its
+# PL_dagger ends, where on its grid it waits for the next decision of every 2 s): the same
+# actors, trained on the grid alone, so a row of its own beside "mappo", not in LEARNED
+EVENTS = "mappo_events"
+EVENT_PRESETS = ("meanfield",)
 # the simulated baselines of every table, in column order
 BASELINE_ROWS = ("optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback")
 # individual switching deciding only when the learned policies do (every tau_p / 50): not
@@ -148,7 +156,8 @@ def _point(preset: str, r_int: float, policies: str, search_cache: str | None = 
         steady = evaluate(policy, cfg, EVAL_RUNS[preset], seed=EVAL_SEED).steady
         row = _row(base, name, analytic_values.get(name, float("nan")), [steady], [])
         rows.append({**row, "parameters": parameters.get(name, "")})
-    for name, files in policy_groups(preset, r_int, policies):
+    groups = policy_groups(preset, r_int, policies) + event_groups(preset, r_int, policies)
+    for name, files in groups:
         rows += _learned(name, files, cfg, base, GENERALIST_NOTE if name == GENERALIST else "")
     return rows
 
@@ -167,12 +176,28 @@ def policy_groups(preset: str, r_int: float, policies) -> list[tuple[str, list[P
     return [(name, files) for name, files in groups if files]
 
 
-def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> list[dict]:
-    """One row pooling the policies ``files`` (one per training seed)."""
+def event_groups(preset: str, r_int: float, policies) -> list[tuple[str, list[Path]]]:
+    """The row :data:`EVENTS` of one (preset, r_int) and its files, the per-point MAPPO's,
+    on the presets of :data:`EVENT_PRESETS`; empty elsewhere or without them."""
+    if preset not in EVENT_PRESETS:
+        return []
+    return [(EVENTS, files) for name, files in policy_groups(preset, r_int, policies)
+            if name == "mappo"]
+
+
+def learned_policy(name: str, path: Path):
+    """The policy file ``path`` as row ``name`` of the tables acts: deciding at its robots'
+    events too for :data:`EVENTS`, on its training's grid alone otherwise."""
     from train.policy import LearnedPolicy
 
+    return LearnedPolicy(path, events=name == EVENTS)
+
+
+def _learned(name: str, files: list[Path], cfg, base: dict, parameters: str) -> list[dict]:
+    """One row pooling the policies ``files`` (one per training seed)."""
     runs = EVAL_RUNS[cfg.preset]
-    per_seed = [evaluate(LearnedPolicy(f), cfg, runs, seed=EVAL_SEED).steady for f in files]
+    per_seed = [evaluate(learned_policy(name, f), cfg, runs, seed=EVAL_SEED).steady
+                for f in files]
     seeds = [f.stem.rsplit("_seed", 1)[1] for f in files]
     return [{**_row(base, name, float("nan"), per_seed, seeds), "parameters": parameters}]
 
@@ -589,6 +614,31 @@ def _grid_section(table: dict) -> list[str]:
     return lines + [""]
 
 
+def _events_section(table: dict) -> list[str]:
+    """Markdown: the per-point MAPPO on its grid and deciding at its robots' events too
+    (:data:`EVENTS`), as fractions of the optimum and of the best simulated baseline."""
+    points = sorted(r for r, s in table if s == EVENTS)
+    if not points:
+        return []
+    lines = ["The same per-point MAPPO actors deciding at their robots' own events too "
+             "(\"MAPPO, at events too\", row `mappo_events`; `LearnedPolicy(path, events=True)`): "
+             "on the grid and also at the step a robot is first seen lost and the step its "
+             "PL_dagger ends, with the probability of a grid decision, so that neither waits "
+             "for the next decision. The actors were trained and chosen on the grid alone:", "",
+             "| r_int | MAPPO / optimum | MAPPO, at events too / optimum "
+             "| MAPPO, at events too / best sim baseline | best sim baseline |",
+             "|---|---|---|---|---|"]
+    for r in points:
+        opt = float(table[(r, EVENTS)]["optimum"])
+        events = float(table[(r, EVENTS)]["sim_steady_mean"])
+        grid = table.get((r, "mappo"))
+        on_grid = "" if grid is None else f"{float(grid['sim_steady_mean']) / opt:.3f}"
+        best = best_baseline(table, r)
+        lines.append(f"| {r:g} | {on_grid} | {events / opt:.3f} "
+                     f"| {events / float(best['sim_steady_mean']):.3f} | {best['strategy']} |")
+    return lines + [""]
+
+
 UNIVERSAL_NOTE = (
     "One rule for every r_int: \"feedback, one rule\" is the feedback rule with a single "
     "parameter set for all of the preset's points ({params}), found by "
@@ -700,6 +750,7 @@ def readme_section(out: Path) -> list[str]:
                             if (r, "best_fixed_sim") in table)))
         lines.append("")
         lines += _grid_section(table)
+        lines += _events_section(table)
         lines += _universal_section(table)
     for preset in PRESETS:
         data = curves(out / "policies", preset)

@@ -8,6 +8,11 @@ pass. The targets are the learning issue's (#11):
   (aim 0.98);
 - per-point MAPPO no lower than the best simulated baseline's 95% interval at every point
   of ``meanfield`` and of ``paper_abm``;
+- the aim of 0.98 and the best baseline's interval on ``meanfield`` again for the same
+  per-point MAPPO actors deciding at their robots' own events too
+  (:data:`experiments.learned.EVENTS`: trained on the grid of a decision every 2 s, they
+  also decide when a robot is first seen lost and when its PL_dagger ends), a row of
+  their own beside the targets' MAPPO;
 - IPPO at 0.90 of the optimum or more at every ``meanfield`` point, and no collapse on
   ``paper_abm``: no training seed below :data:`COLLAPSE` of the best simulated baseline
   (the issue does not say where a collapse starts; the policies it was written about
@@ -27,7 +32,7 @@ from pathlib import Path
 
 from sacrifice_env.outputs import read_csv
 
-from .learned import GENERALIST, PRESETS, best_baseline
+from .learned import EVENTS, GENERALIST, PRESETS, best_baseline
 from .learned import read as read_table
 
 COLLAPSE = 0.5  # a training seed below this fraction of the best simulated baseline
@@ -108,6 +113,12 @@ TARGETS = (
            "meanfield", "mappo", at_least(0.98), "worst / optimum"),
     Target("`meanfield` MAPPO within or above the best simulated baseline's 95% interval",
            "meanfield", "mappo", within_best, "largest shortfall / optimum", False),
+    Target("`meanfield` MAPPO deciding at its robots' events too (`mappo_events`) at 0.98 of "
+           "the optimum or more at every point", "meanfield", EVENTS, at_least(0.98),
+           "worst / optimum"),
+    Target("`meanfield` MAPPO deciding at its robots' events too within or above the best "
+           "simulated baseline's 95% interval", "meanfield", EVENTS, within_best,
+           "largest shortfall / optimum", False),
     Target("`paper_abm` MAPPO within or above the best simulated baseline's 95% interval",
            "paper_abm", "mappo", within_best, "largest shortfall / optimum", False),
     Target("`meanfield` IPPO at 0.90 of the optimum or more at every point", "meanfield",

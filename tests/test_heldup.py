@@ -26,7 +26,9 @@ def _table(out, policies, runs: int, monkeypatch) -> None:
     base = {"preset": "meanfield", "r_int": 0.3, "optimum": 0.2, "optimum_strategy": "individual"}
     with monkeypatch.context() as patch:
         patch.setitem(learned.EVAL_RUNS, "meanfield", runs)
-        rows = learned._learned("mappo", sorted(policies.glob("mappo_*.pt")), cfg, base, "")
+        rows = [row for name in ("mappo", learned.EVENTS)
+                for row in learned._learned(name, sorted(policies.glob("mappo_*.pt")), cfg,
+                                            base, "")]
     (out / "learned_meanfield.csv").write_text(csv_text(rows, "a test table"))
 
 
@@ -38,18 +40,24 @@ def test_the_same_seed_holds_up_exactly_and_another_differs_by_its_standard_erro
 
     policies = committed_policies(tmp_path / "policies", *NAMES)
     _table(tmp_path, policies, 6, monkeypatch)
-    # evaluated on the tables' own seed, every number is the table's
-    (row,) = heldup.heldup(tmp_path, policies, runs=6, fields=FIELDS, points=(POINT,),
-                           seed=EVAL_SEED)
-    assert row["policy"] == "mappo" and row["training_seeds"] == "0 1"
-    assert row["heldup_runs"] == row["table_runs"] == 12
-    assert row["difference"] == 0.0 and row["z"] == 0.0
-    assert row["heldup_to_optimum"] == row["table_to_optimum"] == pytest.approx(
-        row["table_mean"] / 0.2)
+    # evaluated on the tables' own seed, every number is the table's, for the actors on
+    # their grid and for them deciding at their robots' events too
+    rows = heldup.heldup(tmp_path, policies, runs=6, fields=FIELDS, points=(POINT,),
+                         seed=EVAL_SEED)
+    assert [row["policy"] for row in rows] == ["mappo", "mappo_events"]
+    for row in rows:
+        assert row["training_seeds"] == "0 1"
+        assert row["heldup_runs"] == row["table_runs"] == 12
+        assert row["difference"] == 0.0 and row["z"] == 0.0
+        assert row["heldup_to_optimum"] == row["table_to_optimum"] == pytest.approx(
+            row["table_mean"] / 0.2)
     # on another seed: other runs, and z is the difference over sqrt(se1^2 + se2^2), the
     # standard errors sd / sqrt(n) of the two pooled samples
-    (row,) = heldup.heldup(tmp_path, policies, runs=6, fields=FIELDS, points=(POINT,))
+    row, events = heldup.heldup(tmp_path, policies, runs=6, fields=FIELDS, points=(POINT,))
     cfg = make_config("meanfield", r_int=0.3, **FIELDS)
+    at_events = np.concatenate([evaluate(LearnedPolicy(policies / n, events=True), cfg, 6,
+                                         seed=heldup.HELDUP_SEED).steady for n in NAMES])
+    assert events["heldup_mean"] == pytest.approx(at_events.mean(), rel=1e-12)
     samples = [np.concatenate([evaluate(LearnedPolicy(policies / n), cfg, 6, seed=s).steady
                                for n in NAMES]) for s in (EVAL_SEED, heldup.HELDUP_SEED)]
     assert row["table_mean"] == pytest.approx(samples[0].mean(), rel=1e-12)
@@ -60,7 +68,7 @@ def test_the_same_seed_holds_up_exactly_and_another_differs_by_its_standard_erro
     section = "\n".join(heldup.readme_section(tmp_path))
     assert "| meanfield | 0.3 | mappo |" in section
     assert "12 on `meanfield`" not in section and "6 on `meanfield`" in section  # per seed
-    assert "Over the 1 rows" in section
+    assert "Over the 2 rows" in section
 
 
 def test_the_held_up_check_needs_the_tables_and_says_so_before_evaluating(tmp_path):

@@ -11,10 +11,11 @@ from sacrifice_env.outputs import csv_text, write_atomic
 MEANFIELD = {
     0.5: (0.2, {"individual": (0.200, 0.002), "adaptive": (0.190, 0.002),
                 "optimal_fixed": (0.15, 0.001)},
-          {"mappo": [0.1985], "ippo": [0.185], "generalist": [0.181]}),
+          {"mappo": [0.1985], "mappo_events": [0.199], "ippo": [0.185], "generalist": [0.181]}),
     3.0: (0.4, {"optimal_fixed": (0.430, 0.001), "adaptive": (0.200, 0.002),
                 "individual": (0.2, 0.002)},
-          {"mappo": [0.37, 0.39], "ippo": [0.35], "generalist": [0.39]}),
+          {"mappo": [0.37, 0.39], "mappo_events": [0.42, 0.43], "ippo": [0.35],
+           "generalist": [0.39]}),
 }
 PAPER_ABM = {
     10.0: (0.29, {"best_fixed_sim": (0.300, 0.002), "adaptive": (0.25, 0.001)},
@@ -48,7 +49,10 @@ def tables():
 
 
 def find(results, *words):
-    (check,) = [c for target, c in results if all(w in target.text for w in words)]
+    """The check of the one target whose text has every word of ``words``; the targets of
+    the actors deciding at events too only where "events" is one of them."""
+    (check,) = [c for target, c in results if all(w in target.text for w in words)
+                and ("events" in target.text) == ("events" in words)]
     return check
 
 
@@ -72,6 +76,13 @@ def test_each_target_counts_the_points_that_pass_and_names_the_worst(tables):
     assert (above.passed, above.worst_r_int) == (1, 0.5)
     assert above.worst == pytest.approx(0.181 / 0.190)
     assert not find(results, "paper_abm", "generalist", "adaptive").met
+    # the same actors deciding at events too, a row of their own: 0.995 and 1.0625 of the
+    # optimum; 0.199 inside [0.198, 0.202], 0.425 0.004 below 0.429, 0.01 of the optimum
+    aim = find(results, "meanfield", "events", "0.98")
+    assert aim.met and aim.worst == pytest.approx(0.995) and aim.worst_r_int == 0.5
+    within = find(results, "meanfield", "events", "interval")
+    assert (within.passed, within.worst_r_int) == (1, 3.0)
+    assert within.worst == pytest.approx(0.004 / 0.4)
 
 
 def test_a_collapse_is_one_training_seed_below_half_the_best_baseline(tables):

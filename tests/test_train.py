@@ -403,9 +403,19 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     one_rule = "switch_rate=4 dr_below=0.06 pl_below=0.06"
     rows = learned._point("meanfield", 0.3, str(tmp_path / "policies"), universal=one_rule)
     by = {r["strategy"]: r for r in rows}
-    # every baseline, MAPPO and the generalist; no IPPO trained
+    # every baseline, MAPPO (also deciding at its robots' events) and the generalist; no
+    # IPPO trained
     assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
-                       "individual_grid", "feedback_universal", "mappo", "generalist"}
+                       "individual_grid", "feedback_universal", "mappo", "mappo_events",
+                       "generalist"}
+    from train.policy import LearnedPolicy
+
+    per_point = sorted((tmp_path / "policies").glob("mappo_meanfield_rint0.3_seed*.pt"))
+    for name, events in (("mappo", False), ("mappo_events", True)):
+        pooled = np.concatenate([evaluate(LearnedPolicy(f, events=events), make_config(
+            "meanfield", r_int=0.3), 3, seed=learned.EVAL_SEED).steady for f in per_point])
+        assert by[name]["sim_steady_mean"] == pytest.approx(float(pooled.mean()), rel=1e-9)
+        assert by[name]["training_seeds"] == "0 1"
     # the one-rule feedback row is that rule, simulated as the baselines are
     cfg = make_config("meanfield", r_int=0.3)
     alone = evaluate(FeedbackSwitching(4.0, 0.06, 0.06), cfg, 3, seed=learned.EVAL_SEED)
@@ -444,6 +454,11 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     grid = by["individual_grid"]
     assert (f"| {mappo['sim_steady_mean'] / grid['sim_steady_mean']:.3f} |  |" in text)
     assert f"| {grid['analytic']:.4f} |" in text
+    # the events' table: the same actors on their grid and deciding at events too
+    events = by["mappo_events"]
+    to_best = events["sim_steady_mean"] / (best * opt)
+    assert (f"| 0.3 | {mappo['sim_to_optimum']:.3f} | {events['sim_to_optimum']:.3f} | "
+            f"{to_best:.3f} |" in text)
     gen = by["generalist"]
     assert f"| {gen['sim_to_optimum']:.3f} | {gen['sim_steady_mean'] / by['adaptive']['sim_steady_mean']:.3f} |" in text
     # the training-cost table, from the logs: the sweep's meanfield MAPPO recipe decides every
