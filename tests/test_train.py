@@ -12,6 +12,7 @@ import torch
 from baselines import Policy
 from sacrifice_env import OBS_FIELDS, make_config
 from sacrifice_env.evaluate import evaluate
+from sacrifice_env.outputs import read_csv
 from train import files
 from train.mappo import TIMING_KEYS
 from train.mappo import main as train_main
@@ -269,6 +270,35 @@ def test_the_papers_generalist_clones_the_window_rule_and_goes_on_as_the_gossip_
             "eval_every", "select", "select_by", "select_runs")
     assert {k: getattr(paper, k) for k in same} == {k: getattr(gossip, k) for k in same}
     assert (paper.total_iters, gossip.total_iters) == (30, 60)
+
+
+def test_per_point_mappo_above_the_crossover_starts_from_its_points_feedback_rule(tmp_path):
+    """On meanfield, where a pool of PLs is the optimum, MAPPO's per-point run first clones
+    the feedback rule the learned tables found at that point (results/feedback_search.csv),
+    every robot in the pool regime, then goes on at a tenth of the learning rate; nowhere
+    else does a per-point run start from a clone."""
+    from train.imitate import rule
+    from train.sweep import R_INT, optimum_strategy, point_argv
+
+    found = {float(r["r_int"]): (float(r["switch_rate"]), float(r["dr_below"]),
+                                 float(r["pl_below"]))
+             for r in read_csv(Path(__file__).parents[1] / "results" / "feedback_search.csv")
+             if r["preset"] == "meanfield" and r["r_int"] != "all"}
+    for preset in R_INT:
+        for r_int in R_INT[preset]:
+            for algo in ("mappo", "ippo"):
+                args = parse_args(point_argv(algo, preset, r_int, 0, tmp_path))
+                pool = optimum_strategy(preset, r_int) == "fixed"
+                if not (pool and (algo, preset) == ("mappo", "meanfield")):
+                    assert not args.imitate, (algo, preset, r_int)
+                    continue
+                cloned = rule(ast.literal_eval(args.imitate))
+                assert list(cloned.pools) == [r_int] and cloned.crossover < min(R_INT[preset])
+                f = cloned.pools[r_int]
+                assert (f.switch_rate, f.dr_below, f.pl_below) == found[r_int]
+                assert (args.imitate_epochs, args.critic_warmup, args.lr) == (120, 5, 1e-4)
+                assert args.advantage_norm == "swarm"
+    assert sum(optimum_strategy("meanfield", r) == "fixed" for r in R_INT["meanfield"]) == 3
 
 
 def test_learned_policy_checks_its_robot_count(trained):

@@ -10,7 +10,8 @@
         --r-int 0.5                                    # one run alone, on both cores
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
-:func:`settings`, checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
+:func:`settings` (on ``meanfield`` MAPPO's runs above the crossover start from a clone of
+their point's feedback rule, :func:`from_rule`), checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
 ``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
@@ -183,6 +184,21 @@ INDIVIDUAL_ENTROPY = ["--entropy", "0.01"]
 # keep the 16-run choice.
 MAPPO_MEANFIELD_SELECT = ["--select-runs", "256"]
 
+# Above the crossover (meanfield r_int 1, 3 and 100, where a pool of PLs is the optimum)
+# MAPPO's per-point runs start, like the generalists, from a clone of the point's own
+# feedback rule (IMITATED's pools, every robot in the pool regime), 120 passes, then MAPPO
+# at a tenth of the learning rate (issue #11). From scratch PPO finds a pool that wanders
+# (pool.csv) and stops 0.013-0.027 of the optimum short of the rule at r_int 1 and 3;
+# measured on seed 0 from the clone (512 runs of seeds 7 and 101): 0.995 and 0.991 of the
+# optimum at r_int 1, 0.996 and 0.996 at 3, where the runs from scratch had 0.976 and
+# 0.973, 0.987 and 0.987.
+def from_rule(r_int: float) -> list[str]:
+    """train.mappo's flags that start a run at ``r_int`` from its feedback rule's clone."""
+    imitated = {"pools": {r_int: IMITATED["pools"][r_int]}, "crossover": 0.001,
+                "estimate": "window"}
+    return ["--imitate", repr(imitated), "--imitate-epochs", "120", "--critic-warmup", "5",
+            "--advantage-norm", "swarm", "--lr", "1e-4"]
+
 
 def optimum_strategy(preset: str, r_int: float) -> str:
     """The family of the analytic optimum at a point of the sweep (``Optimum.strategy``)."""
@@ -259,6 +275,8 @@ def settings(algo: str, preset: str, r_int: float | str | None = None,
         flags += INDIVIDUAL_ENTROPY
     if algo == "mappo" and preset == "meanfield":
         flags += MAPPO_MEANFIELD_SELECT
+        if r_int in IMITATED["pools"]:
+            flags += from_rule(r_int)
     return flags
 
 
