@@ -187,11 +187,11 @@ MAPPO_MEANFIELD_SELECT = ["--select-runs", "256"]
 # Above the crossover (meanfield r_int 1, 3 and 100, where a pool of PLs is the optimum)
 # MAPPO's per-point runs start, like the generalists, from a clone of the point's own
 # feedback rule (IMITATED's pools, every robot in the pool regime), 120 passes, then MAPPO
-# at a tenth of the learning rate (issue #11). From scratch PPO finds a pool that wanders
-# (pool.csv) and stops 0.013-0.027 of the optimum short of the rule at r_int 1 and 3;
-# measured on seed 0 from the clone (512 runs of seeds 7 and 101): 0.995 and 0.991 of the
-# optimum at r_int 1, 0.996 and 0.996 at 3, where the runs from scratch had 0.976 and
-# 0.973, 0.987 and 0.987.
+# at a tenth of the learning rate (issue #11). From scratch PPO found a pool that wanders
+# more (pool.csv: 1.7 PLs of standard deviation at r_int 3, the rule's 1.1) and stopped
+# 0.016 and 0.012 of the optimum short of the rule at r_int 1 and 3 (three seeds, the
+# tables' runs); from the clone the three seeds reach 0.995 and 0.997 there. At 100 it
+# changes nothing measurable (0.990 against 0.990), kept so that the regime has one recipe.
 def from_rule(r_int: float) -> list[str]:
     """train.mappo's flags that start a run at ``r_int`` from its feedback rule's clone."""
     imitated = {"pools": {r_int: IMITATED["pools"][r_int]}, "crossover": 0.001,
