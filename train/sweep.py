@@ -11,8 +11,9 @@
 
 Each (preset, r_int, algorithm, seed) is one ``train.mappo`` run with the settings of
 :func:`settings` (on ``meanfield`` MAPPO's runs above the crossover start from a clone of
-their point's feedback rule, :func:`from_rule`), checkpointed under ``runs/sweep/<name>/``; its ``policy.pt`` and
-``log.csv`` are then copied to ``results/policies/<name>.pt`` and ``<name>.log.csv``. A point
+their point's feedback rule, :func:`from_rule`), checkpointed under ``runs/sweep/<name>/``;
+its ``policy.pt`` and ``log.csv`` are then copied to ``results/policies/<name>.pt`` and
+``<name>.log.csv``. A point
 whose policy is already in ``results/policies/`` is skipped, and an interrupted run resumes
 from its last checkpoint, so the command can be stopped and started again at any time.
 Each run takes one torch thread (``--threads`` to change it): two sweeps side by side, each
@@ -123,8 +124,11 @@ IMITATED = {"pools": {1.0: (1.0, 0.005, 0.015), 3.0: (0.1, 0.01, 0.08),
 # How the cloned generalists go on from their clone: MAPPO at a tenth of the learning rate,
 # evaluated at every point of the sweep every 5 iterations, the actor with the highest
 # worst point kept.
-FROM_CLONE = ["--imitate-epochs", "120", "--critic-warmup", "5", "--advantage-norm", "swarm",
-              "--lr", "1e-4", "--entropy", "0.001",
+# How every run that starts from a clone goes on (the generalists' and from_rule's): 120
+# passes of cloning, the critic alone for 5 iterations, then MAPPO at a tenth of the lr.
+CLONE_START = ["--imitate-epochs", "120", "--critic-warmup", "5", "--advantage-norm", "swarm",
+               "--lr", "1e-4"]
+FROM_CLONE = [*CLONE_START, "--entropy", "0.001",
               "--eval-r-int", *(f"{r:g}" for r in R_INT["meanfield"]), "--eval-every", "5",
               "--select", "best", "--select-by", "worst", "--select-runs", "32"]
 GENERALIST_GOSSIP = {
@@ -196,8 +200,7 @@ def from_rule(r_int: float) -> list[str]:
     """train.mappo's flags that start a run at ``r_int`` from its feedback rule's clone."""
     imitated = {"pools": {r_int: IMITATED["pools"][r_int]}, "crossover": 0.001,
                 "estimate": "window"}
-    return ["--imitate", repr(imitated), "--imitate-epochs", "120", "--critic-warmup", "5",
-            "--advantage-norm", "swarm", "--lr", "1e-4"]
+    return ["--imitate", repr(imitated), *CLONE_START]
 
 
 def optimum_strategy(preset: str, r_int: float) -> str:
