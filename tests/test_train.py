@@ -438,8 +438,6 @@ def test_learned_results_pool_the_seeds_and_state_the_ratios(tmp_path, monkeypat
     assert set(by) == {"optimal_fixed", "best_fixed_sim", "individual", "adaptive", "feedback",
                        "individual_grid", "feedback_universal", "mappo", "mappo_events",
                        "generalist"}
-    from train.policy import LearnedPolicy
-
     per_point = sorted((tmp_path / "policies").glob("mappo_meanfield_rint0.3_seed*.pt"))
     for name, events in (("mappo", False), ("mappo_events", True)):
         pooled = np.concatenate([evaluate(LearnedPolicy(f, events=events), make_config(
